@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "markers": "sextant.services.docking.commands",
     "deploy": "sextant.deploy.commands",
     "certs": "sextant.deploy.commands",
+    "operators": "sextant.services.ui.commands",
 }
 """Command → module whose ``register(subparsers)`` adds it (and its siblings); the handler it sets as
 ``func`` returns the exit code. Only the module of the command given is imported, so that a service

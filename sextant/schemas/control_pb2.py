@@ -25,7 +25,7 @@ _sym_db = _symbol_database.Default()
 from sextant.schemas import header_pb2 as sextant_dot_schemas_dot_header__pb2
 
 
-DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1dsextant/schemas/control.proto\x12\nsextant.v1\x1a\x1csextant/schemas/header.proto\"`\n\x0fVelocityCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.sextant.v1.Header\x12\x12\n\nlinear_mps\x18\x02 \x01(\x01\x12\x15\n\rangular_radps\x18\x03 \x01(\x01\"{\n\x0cPrintTrigger\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.sextant.v1.Header\x12\x0e\n\x06symbol\x18\x02 \x01(\t\x12\x0c\n\x04text\x18\x03 \x01(\t\x12\x15\n\rdirection_rad\x18\x04 \x01(\x01\x12\x12\n\nduration_s\x18\x05 \x01(\x01\x62\x06proto3')
+DESCRIPTOR = _descriptor_pool.Default().AddSerializedFile(b'\n\x1dsextant/schemas/control.proto\x12\nsextant.v1\x1a\x1csextant/schemas/header.proto\"`\n\x0fVelocityCommand\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.sextant.v1.Header\x12\x12\n\nlinear_mps\x18\x02 \x01(\x01\x12\x15\n\rangular_radps\x18\x03 \x01(\x01\"{\n\x0cPrintTrigger\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.sextant.v1.Header\x12\x0e\n\x06symbol\x18\x02 \x01(\t\x12\x0c\n\x04text\x18\x03 \x01(\t\x12\x15\n\rdirection_rad\x18\x04 \x01(\x01\x12\x12\n\nduration_s\x18\x05 \x01(\x01\"V\n\x0e\x43\x61meraExposure\x12\"\n\x06header\x18\x01 \x01(\x0b\x32\x12.sextant.v1.Header\x12\x12\n\nexposure_s\x18\x02 \x01(\x01\x12\x0c\n\x04gain\x18\x03 \x01(\x01\x62\x06proto3')
 
 _globals = globals()
 _builder.BuildMessageAndEnumDescriptors(DESCRIPTOR, _globals)
@@ -36,4 +36,6 @@ if not _descriptor._USE_C_DESCRIPTORS:
   _globals['_VELOCITYCOMMAND']._serialized_end=171
   _globals['_PRINTTRIGGER']._serialized_start=173
   _globals['_PRINTTRIGGER']._serialized_end=296
+  _globals['_CAMERAEXPOSURE']._serialized_start=298
+  _globals['_CAMERAEXPOSURE']._serialized_end=384
 # @@protoc_insertion_point(module_scope)

@@ -29,3 +29,13 @@ class PrintTrigger(_message.Message):
     direction_rad: float
     duration_s: float
     def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., symbol: _Optional[str] = ..., text: _Optional[str] = ..., direction_rad: _Optional[float] = ..., duration_s: _Optional[float] = ...) -> None: ...
+
+class CameraExposure(_message.Message):
+    __slots__ = ("header", "exposure_s", "gain")
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    EXPOSURE_S_FIELD_NUMBER: _ClassVar[int]
+    GAIN_FIELD_NUMBER: _ClassVar[int]
+    header: _header_pb2.Header
+    exposure_s: float
+    gain: float
+    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., exposure_s: _Optional[float] = ..., gain: _Optional[float] = ...) -> None: ...

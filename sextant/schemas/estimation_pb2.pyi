@@ -111,3 +111,25 @@ class Detection(_message.Message):
     note: str
     floor: int
     def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., kind: _Optional[_Union[DetectionKind, str]] = ..., id: _Optional[str] = ..., position: _Optional[_Union[_header_pb2.Point3, _Mapping]] = ..., covariance: _Optional[_Iterable[float]] = ..., evidence_count: _Optional[int] = ..., contributing_robots: _Optional[_Iterable[str]] = ..., confidence: _Optional[float] = ..., alternatives: _Optional[_Iterable[_Union[_header_pb2.Point3, _Mapping]]] = ..., note: _Optional[str] = ..., floor: _Optional[int] = ...) -> None: ...
+
+class ObjectHeatMap(_message.Message):
+    __slots__ = ("header", "artifact_id", "floor", "origin_x", "origin_y", "resolution_m", "width", "height", "cells")
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    ARTIFACT_ID_FIELD_NUMBER: _ClassVar[int]
+    FLOOR_FIELD_NUMBER: _ClassVar[int]
+    ORIGIN_X_FIELD_NUMBER: _ClassVar[int]
+    ORIGIN_Y_FIELD_NUMBER: _ClassVar[int]
+    RESOLUTION_M_FIELD_NUMBER: _ClassVar[int]
+    WIDTH_FIELD_NUMBER: _ClassVar[int]
+    HEIGHT_FIELD_NUMBER: _ClassVar[int]
+    CELLS_FIELD_NUMBER: _ClassVar[int]
+    header: _header_pb2.Header
+    artifact_id: str
+    floor: int
+    origin_x: float
+    origin_y: float
+    resolution_m: float
+    width: int
+    height: int
+    cells: bytes
+    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., artifact_id: _Optional[str] = ..., floor: _Optional[int] = ..., origin_x: _Optional[float] = ..., origin_y: _Optional[float] = ..., resolution_m: _Optional[float] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., cells: _Optional[bytes] = ...) -> None: ...

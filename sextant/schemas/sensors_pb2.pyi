@@ -162,20 +162,24 @@ class Co2Reading(_message.Message):
     def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., co2_ppm: _Optional[float] = ..., temperature_c: _Optional[float] = ..., humidity_pct: _Optional[float] = ..., valid: _Optional[bool] = ...) -> None: ...
 
 class CameraFrame(_message.Message):
-    __slots__ = ("header", "encoding", "data", "width", "height", "intrinsics_id")
+    __slots__ = ("header", "encoding", "data", "width", "height", "intrinsics_id", "exposure_s", "gain")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     ENCODING_FIELD_NUMBER: _ClassVar[int]
     DATA_FIELD_NUMBER: _ClassVar[int]
     WIDTH_FIELD_NUMBER: _ClassVar[int]
     HEIGHT_FIELD_NUMBER: _ClassVar[int]
     INTRINSICS_ID_FIELD_NUMBER: _ClassVar[int]
+    EXPOSURE_S_FIELD_NUMBER: _ClassVar[int]
+    GAIN_FIELD_NUMBER: _ClassVar[int]
     header: _header_pb2.Header
     encoding: str
     data: bytes
     width: int
     height: int
     intrinsics_id: str
-    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., encoding: _Optional[str] = ..., data: _Optional[bytes] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., intrinsics_id: _Optional[str] = ...) -> None: ...
+    exposure_s: float
+    gain: float
+    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., encoding: _Optional[str] = ..., data: _Optional[bytes] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., intrinsics_id: _Optional[str] = ..., exposure_s: _Optional[float] = ..., gain: _Optional[float] = ...) -> None: ...
 
 class GnssFix(_message.Message):
     __slots__ = ("header", "latitude_deg", "longitude_deg", "altitude_m", "position_covariance", "fix_type")

@@ -81,10 +81,14 @@ STREAMS: dict[str, Stream] = {
         Stream("truth", s.GroundTruthPose, SENSOR),
         Stream("truth_mark", s.MarkResult, Qos(drop=False, queue=256)),  # simulator: printed marks
         Stream("cmd_vel", s.VelocityCommand, CONTROL),
+        Stream("camera_exposure", s.control_pb2.CameraExposure, CONTROL),  # docking: marker-metered
         Stream("print", s.PrintTrigger, Qos(priority="REAL_TIME", drop=False, express=True, queue=16)),
         Stream("initial_pose", s.InitialPose, COMMAND),
         Stream("mission_cmd", s.MissionCommand, COMMAND),
         Stream("health", s.ServiceHealth, STATUS),
+        # base: object-probability heat maps, every artifact in turn at a bounded rate (not latched:
+        # one key carries all artifacts, a late page has them all within one round)
+        Stream("heatmap", s.estimation_pb2.ObjectHeatMap, Qos(priority="DATA_LOW", queue=8)),
         Stream("detection", s.Detection, RECORD, record=True),
         Stream("mark", s.MarkResult, RECORD, record=True),
         Stream("mission", s.MissionStatus, RECORD, record=True),
