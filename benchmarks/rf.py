@@ -2,12 +2,17 @@
 re-solve beside Sextant's incremental update) and object-map memory per floor per phone.
 
 ``python benchmarks/rf.py --json out/rf.json``
+
+Update times are given as wall clock and as the thread's CPU time; on a loaded machine only the
+latter measures the update itself. The JSON records the load average the run saw.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
+import os
 import time
 import tracemalloc
 
@@ -31,28 +36,54 @@ def synthetic(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     return pos, np.maximum(rssi, -79.0)
 
 
+def _timed(fn, *args) -> tuple[float, float]:
+    """(wall-clock s, this thread's CPU s) of one call: on a shared machine the wall clock also
+    counts the time other processes held the cores, the CPU time only this update's own work."""
+    wall, cpu = time.perf_counter(), time.thread_time()
+    fn(*args)
+    return time.perf_counter() - wall, time.thread_time() - cpu
+
+
+def _percentiles(name: str, samples: list[tuple[float, float]]) -> dict[str, float]:
+    wall = 1e3 * np.array([s[0] for s in samples])
+    cpu = 1e3 * np.array([s[1] for s in samples])
+    return {
+        f"{name}_ms_median": float(np.median(wall)),
+        f"{name}_ms_p99": float(np.percentile(wall, 99)),
+        f"{name}_cpu_ms_median": float(np.median(cpu)),
+        f"{name}_cpu_ms_p99": float(np.percentile(cpu, 99)),
+    }
+
+
 def update_times(count: int, probes: int = 200) -> dict[str, float]:
+    """One update = what the detector does per measurement: the laterator's update and estimate, and
+    the object map's (batched) update; the thesis's baseline re-solves from scratch."""
     pos, rssi = synthetic(count, 1)
     robust, thesis = RobustLaterator(MODEL), ThesisLaterator(MODEL, 0.1)
+    objects = ObjectMap(MODEL, ObjectMapConfig())
     for p, r in zip(pos[:-probes], rssi[:-probes], strict=True):
         robust.add(p, 0, r)
         thesis.add(p, 0, r)
-    t_robust, t_thesis = [], []
-    for p, r in zip(pos[-probes:], rssi[-probes:], strict=True):
-        t = time.perf_counter()
+        objects.add(p, 0, r)
+
+    def sextant_update(p: np.ndarray, r: float) -> None:
         robust.add(p, 0, r)
         robust.estimate()
-        t_robust.append(time.perf_counter() - t)
-        t = time.perf_counter()
+        objects.add(p, 0, r)
+
+    def thesis_update(p: np.ndarray, r: float) -> None:
         thesis.add(p, 0, r)
         thesis.estimate()
-        t_thesis.append(time.perf_counter() - t)
+
+    t_robust, t_thesis = [], []
+    for p, r in zip(pos[-probes:], rssi[-probes:], strict=True):
+        t_robust.append(_timed(sextant_update, p, r))
+        t_thesis.append(_timed(thesis_update, p, r))
     return {
         "measurements": count,
-        "sextant_update_ms_median": 1e3 * float(np.median(t_robust)),
-        "sextant_update_ms_p99": 1e3 * float(np.percentile(t_robust, 99)),
+        **_percentiles("sextant_update", t_robust),
         "sextant_chunks": robust.chunks.size,
-        "thesis_solve_ms_median": 1e3 * float(np.median(t_thesis)),
+        **_percentiles("thesis_solve", t_thesis),
         "thesis_chunks": thesis.chunks.size,
     }
 
@@ -84,13 +115,23 @@ def main() -> None:
     parser.add_argument("--json", help="write the figures here")
     parser.add_argument("--big", action="store_true", help="also 1 x 1 km x 3 floors (slow)")
     args = parser.parse_args()
+    load_before = os.getloadavg()
     result = {"update": [update_times(n) for n in (4000, 16000)], "map": [map_memory(200.0, 1)]}
+    result["conditions"] = {
+        "load_average_before": load_before,
+        "load_average_after": os.getloadavg(),
+        "cpu_count": os.cpu_count(),
+        "model": dataclasses.asdict(MODEL),
+        "data": "random walk over 200 x 200 m, 0.5 m per scan, model RSSI + 6 dB noise",
+    }
     if args.big:
         result["map"].append(map_memory(1000.0, 3))
     for row in result["update"]:
         print(
             f"{row['measurements']:>6} meas: sextant {row['sextant_update_ms_median']:.2f} ms "
-            f"(p99 {row['sextant_update_ms_p99']:.2f}) | thesis {row['thesis_solve_ms_median']:.1f} ms"
+            f"(p99 {row['sextant_update_ms_p99']:.2f}; CPU {row['sextant_update_cpu_ms_median']:.2f}, "
+            f"p99 {row['sextant_update_cpu_ms_p99']:.2f}) | thesis {row['thesis_solve_ms_median']:.1f} ms "
+            f"(CPU {row['thesis_solve_cpu_ms_median']:.1f})"
         )
     for row in result["map"]:
         print(

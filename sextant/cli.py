@@ -20,6 +20,7 @@ COMMANDS: dict[str, str] = {
     "sim": "sextant.drivers.sim.venues.commands",
     "drivers": "sextant.drivers.commands",
     "eval": "sextant.eval.commands",
+    "locate": "sextant.services.detector.locate",
     "mission": "sextant.services.mission.commands",
     "calibrate": "sextant.services.docking.commands",
     "markers": "sextant.services.docking.commands",

@@ -27,7 +27,6 @@ import itertools
 import json
 import logging
 import math
-import subprocess
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
@@ -670,17 +669,32 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", required=True, type=Path, help="metrics output; PNGs are written beside it")
 
 
-def conditions(seeds: list[int], wall_s: float, **configs: Any) -> dict[str, Any]:
-    def git(*cmd: str) -> str:
-        try:
-            return subprocess.run(["git", *cmd], capture_output=True, text=True, check=False).stdout.strip()
-        except OSError:
-            return "unknown"
+REPO_ROOT = Path(__file__).resolve().parents[2]
 
+
+def git_commit(root: Path = REPO_ROOT) -> str:
+    """The checked-out commit, read from ``.git`` itself: no git process (it may take the index lock)."""
+    git = root / ".git"
+    try:
+        head = (git / "HEAD").read_text().strip()
+        if not head.startswith("ref: "):
+            return head
+        ref = head[5:]
+        if (git / ref).exists():
+            return (git / ref).read_text().strip()
+        for line in (git / "packed-refs").read_text().splitlines():
+            if line.endswith(" " + ref):
+                return line.split()[0]
+    except OSError:
+        pass
+    return "unknown"
+
+
+def conditions(seeds: list[int], wall_s: float, **configs: Any) -> dict[str, Any]:
     return {
         "seeds": seeds,
-        "git_commit": git("rev-parse", "HEAD"),
-        "git_dirty": bool(git("status", "--porcelain")),
+        "git_commit": git_commit(),
+        "git_dirty": "not checked (uncommitted changes are possible)",
         "wall_clock_s": wall_s,
         "poses": "noisy-truth stand-in for the estimator (truth + drift + noise), LOCALISED",
         "routes": "scripted waypoints at walking pace, no kinematics; urban robots look into side rooms",

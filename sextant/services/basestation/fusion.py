@@ -6,6 +6,10 @@ when its localisation is broken (its pose reports LOST or UNCERTAIN, or the oper
 its estimate is inconsistent with the others (a chi-square test against the fusion of the rest). Gas
 detections of several robots within 5 m of each other are one source, placed at the strongest.
 The report list keeps a limited number of guesses per kind (SubT: 4 phones, 6 gas), most confident first.
+
+:func:`heat_map` renders an artifact's joint estimate as the page's ``ObjectHeatMap``: the Gaussian of
+the fused estimate, or, for a single robot's degenerate (straight-line) estimate, the two mirror
+solutions side by side, on a grid of at most ``max_cells`` per side around them.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ import numpy as np
 from google.protobuf.message import Message
 
 from sextant.schemas import Alert, Detection, DetectionKind, PoseEstimate, PoseStatus
+from sextant.schemas.estimation_pb2 import ObjectHeatMap
 from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
 
@@ -31,10 +36,19 @@ class FusionConfig:
     gas_guesses: int = 6
     gas_merge_m: float = 5.0
     consistency_chi2: float = CHI2_3DOF_999
+    heatmap_period_s: float = 2.0
+    """The aggregator publishes each changed artifact's heat map at most this often."""
+    heatmap_resolution_m: float = 0.25
+    heatmap_max_cells: int = 200
+    """Cells per side at most (the resolution coarsens for vague estimates): <= 40 kB per map."""
 
     def validate(self) -> None:
         if self.phone_guesses < 0 or self.gas_guesses < 0 or self.gas_merge_m <= 0.0:
             raise ValueError("guesses must be >= 0 and gas_merge_m positive")
+        if self.heatmap_period_s <= 0.0 or self.heatmap_resolution_m <= 0.0:
+            raise ValueError("heatmap_period_s and heatmap_resolution_m must be positive")
+        if not 8 <= self.heatmap_max_cells <= 2000:
+            raise ValueError(f"heatmap_max_cells {self.heatmap_max_cells}: must be in [8, 2000]")
 
 
 @dataclass
@@ -193,6 +207,15 @@ class FleetFusion:
             "gas": self.gas_sources()[: self.config.gas_guesses],
         }
 
+    def heat_maps(self) -> list[ObjectHeatMap]:
+        """One heat map per artifact the base believes in now: joint phones, merged gas sources."""
+        phones = [j.detection for ident in self._phone_ids() if (j := self.joint_phone(ident)) is not None]
+        res, cells = self.config.heatmap_resolution_m, self.config.heatmap_max_cells
+        maps = [heat_map(d, res, cells) for d in (*phones, *self.gas_sources())]
+        for m in maps:
+            m.header.robot = self.robot
+        return maps
+
     def _phone_ids(self) -> list[str]:
         return sorted(i for k, i in self.latest if k == DetectionKind.DETECTION_KIND_PHONE)
 
@@ -202,3 +225,52 @@ def _peak_ppm(det: Detection) -> float:
         return float(det.note.split()[1])
     except (IndexError, ValueError):
         return 0.0
+
+
+# -- heat maps for the page --------------------------------------------------------------------------
+
+HEATMAP_SIGMAS = 3.0  # the grid covers every component this many sigmas out
+
+
+def heat_components(det: Detection) -> list[tuple[np.ndarray, np.ndarray]]:
+    """(mean xy, 2x2 covariance) of each place the detection may be: its mirror solutions when the
+    geometry was degenerate (the across-line inflation undone), else the estimate itself."""
+    cov = _cov(det)[:2, :2]
+    alts = [np.array([a.x_m, a.y_m]) for a in det.alternatives]
+    if len(alts) != 2 or np.linalg.norm(alts[1] - alts[0]) < 1e-6:
+        return [(_pos(det)[:2], cov)]
+    gap = alts[1] - alts[0]
+    across = gap / np.linalg.norm(gap)
+    own = cov - (0.5 * float(np.linalg.norm(gap))) ** 2 * np.outer(across, across)
+    vals, vecs = np.linalg.eigh(own)
+    own = (vecs * np.maximum(vals, 0.05**2)) @ vecs.T  # keep it a covariance after the subtraction
+    return [(a, own) for a in alts]
+
+
+def heat_map(det: Detection, resolution_m: float = 0.25, max_cells: int = 200) -> ObjectHeatMap:
+    """The detection's probability density on a grid (uint8, scaled to its maximum)."""
+    comps = heat_components(det)
+    reach = [HEATMAP_SIGMAS * np.sqrt(np.maximum(np.diag(c), resolution_m**2)) for _, c in comps]
+    lo = np.min([m - r for (m, _), r in zip(comps, reach, strict=True)], axis=0)
+    hi = np.max([m + r for (m, _), r in zip(comps, reach, strict=True)], axis=0)
+    res = max(resolution_m, float(np.max(hi - lo)) / max_cells)
+    width, height = (int(v) for v in np.clip(np.ceil((hi - lo) / res), 1, max_cells))
+    xs = lo[0] + (np.arange(width) + 0.5) * res
+    ys = lo[1] + (np.arange(height) + 0.5) * res
+    grid = np.stack(np.meshgrid(xs, ys), axis=-1)  # (height, width, 2): rows are y
+    density = np.zeros((height, width))
+    for mean, cov in comps:
+        d = grid - mean
+        inv = np.linalg.inv(cov + 1e-9 * np.eye(2))
+        m2 = np.einsum("hwi,ij,hwj->hw", d, inv, d)
+        density += np.exp(-0.5 * m2) / np.sqrt(np.linalg.det(cov) + 1e-18)
+    top = float(density.max())
+    cells = (
+        np.round(255.0 * density / top).astype(np.uint8) if top > 0.0 else np.zeros_like(density, np.uint8)
+    )
+    out = ObjectHeatMap(
+        artifact_id=det.id, floor=det.floor, origin_x=float(lo[0]), origin_y=float(lo[1]),
+        resolution_m=res, width=width, height=height, cells=cells.tobytes(),
+    )  # fmt: skip
+    out.header.CopyFrom(det.header)
+    return out

@@ -61,6 +61,8 @@ class DetectorConfig:
     """An estimate vaguer than this (horizontal 1-sigma) is not reported: it would only mislead the base."""
     object_map: bool = True
     gas_threshold_ppm: float = 1800.0
+    """The thesis's runs. On seeds < 1000 weak decoy releases read 2000-2130 ppm at a look into their
+    room and real sources from 1860 ppm: no threshold separates them there."""
     gas_lag_s: float = 20.0
     gas_window: int = 5
     gas_separation_m: float = 5.0
@@ -116,7 +118,8 @@ def detection_of(robot: str, stamp_ns: int, track: Track, est: Estimate) -> Dete
     for alt in est.alternatives:
         p = det.alternatives.add()
         p.x_m, p.y_m, p.z_m = (float(v) for v in alt)
-    det.note = "; ".join(s for s in (f"ssid={track.ssid}", f"n={est.exponent:.2f}", est.note) if s)
+    fit = f"n={est.exponent:.2f}; offset={est.offset_db:.1f} dB"
+    det.note = "; ".join(s for s in (f"ssid={track.ssid}", fit, est.note) if s)
     return det
 
 

@@ -25,8 +25,10 @@ from sextant.services.detector.pathloss import PathLossModel
 
 LN10 = math.log(10.0)
 SOFT_DISTANCE_M = 0.3  # d = sqrt(|p - q|² + SOFT²): no singularity on top of a measurement
-N_PARAMS = 4  # x, y, z, n
+N_PARAMS = 5  # x, y, z, n, o (RSSI offset from the model's a: walls in the way, transmit power)
 MAX_STEP_M = 3.0  # a windowed Newton step moves the position at most this far
+EXPONENT_RANGE = (1.5, 6.0)
+OFFSET_MAX_DB = 3.0  # reflections and a louder handset than ``a`` add a little; walls take a lot
 RESEED_MARGIN = 2.0  # Huber cost units a multi-start must win by to replace the current solution
 
 
@@ -39,6 +41,10 @@ class LaterationConfig:
     estimate_exponent: bool = True
     exponent_prior_sigma: float = 0.6
     height_prior_sigma_m: float = 1.5
+    estimate_offset: bool = True
+    """Fit an RSSI offset to ``a``: walls between every receiver and a phone in a closed room attenuate
+    all of its measurements alike, which a fixed ``a`` mistakes for distance."""
+    offset_prior_sigma_db: float = 8.0
     line_spread_m: float = 0.8
     """Receiver positions whose spread across their main axis is below this are on a line."""
     min_extent_m: float = 1.0
@@ -55,7 +61,7 @@ class LaterationConfig:
     def validate(self) -> None:
         if self.chunk_m <= 0.0 or self.huber_k <= 0.0:
             raise ValueError("chunk_m and huber_k must be positive")
-        if self.exponent_prior_sigma <= 0.0 or self.height_prior_sigma_m <= 0.0:
+        if min(self.exponent_prior_sigma, self.height_prior_sigma_m, self.offset_prior_sigma_db) <= 0.0:
             raise ValueError("prior sigmas must be positive")
         if self.iterations_per_update < 1 or self.reseed_every < 1:
             raise ValueError("iterations_per_update and reseed_every must be >= 1")
@@ -76,6 +82,7 @@ class Estimate:
     floor: int
     measurements: int
     chunks: int
+    offset_db: float = 0.0
     degenerate: str = ""
     alternatives: list[np.ndarray] = field(default_factory=list)
     note: str = ""
@@ -195,6 +202,8 @@ class Problem:
     z0_m: float
     sigma_z_m: float
     fit_exponent: bool
+    sigma_o_db: float = 8.0
+    fit_offset: bool = False
 
 
 def residuals(theta: np.ndarray, p: Problem) -> np.ndarray:
@@ -202,25 +211,40 @@ def residuals(theta: np.ndarray, p: Problem) -> np.ndarray:
     delta = theta[:3][None, :] - p.q
     d2 = np.einsum("ij,ij->i", delta, delta) + SOFT_DISTANCE_M**2
     n = theta[3] if p.fit_exponent else p.n0
-    predicted = p.a_dbm - 5.0 * n * np.log10(d2)
+    predicted = p.a_dbm + (theta[4] if p.fit_offset else 0.0) - 5.0 * n * np.log10(d2)
     return np.concatenate([
         (p.rssi - predicted) * p.scale,
-        [(theta[3] - p.n0) / p.sigma_n, (theta[2] - p.z0_m) / p.sigma_z_m],
+        [(theta[3] - p.n0) / p.sigma_n, (theta[2] - p.z0_m) / p.sigma_z_m, theta[4] / p.sigma_o_db],
     ])  # fmt: skip
 
 
 def jacobian(theta: np.ndarray, p: Problem) -> np.ndarray:
-    """d residuals / d (x, y, z, n), analytic."""
+    """d residuals / d (x, y, z, n, o), analytic."""
     delta = theta[:3][None, :] - p.q
     d2 = np.einsum("ij,ij->i", delta, delta) + SOFT_DISTANCE_M**2
     n = theta[3] if p.fit_exponent else p.n0
-    jac = np.zeros((p.q.shape[0] + 2, N_PARAMS))
-    jac[:-2, :3] = (p.scale * (10.0 * n / LN10) / d2)[:, None] * delta
+    m = p.q.shape[0]
+    jac = np.zeros((m + 3, N_PARAMS))
+    jac[:m, :3] = (p.scale * (10.0 * n / LN10) / d2)[:, None] * delta
     if p.fit_exponent:
-        jac[:-2, 3] = p.scale * 5.0 * np.log10(d2)
-    jac[-2, 3] = 1.0 / p.sigma_n
-    jac[-1, 2] = 1.0 / p.sigma_z_m
+        jac[:m, 3] = p.scale * 5.0 * np.log10(d2)
+    if p.fit_offset:
+        jac[:m, 4] = -p.scale
+    jac[m, 3] = 1.0 / p.sigma_n
+    jac[m + 1, 2] = 1.0 / p.sigma_z_m
+    jac[m + 2, 4] = 1.0 / p.sigma_o_db
     return jac
+
+
+def project(theta: np.ndarray) -> np.ndarray:
+    """Keep θ physical: walls and bodies attenuate, so the RSSI offset may be large only downwards, and
+    the exponent stays within the seed's Table 4 (indoor line of sight 1.6 .. through floors 6); a
+    flatter "exponent" is a distant source faking a near one with the offset."""
+    n = min(max(theta[3], EXPONENT_RANGE[0]), EXPONENT_RANGE[1])
+    if theta[4] > OFFSET_MAX_DB or n != theta[3]:
+        theta = theta.copy()
+        theta[3], theta[4] = n, min(theta[4], OFFSET_MAX_DB)
+    return theta
 
 
 def gauss_newton(theta: np.ndarray, p: Problem, k: float, iterations: int) -> tuple[np.ndarray, float]:
@@ -233,7 +257,7 @@ def gauss_newton(theta: np.ndarray, p: Problem, k: float, iterations: int) -> tu
         h = jac.T @ (jac * w[:, None]) + 1e-9 * np.eye(N_PARAMS)
         step = np.linalg.solve(h, -(jac.T @ (w * f)))
         for _ in range(6):
-            trial = theta + step
+            trial = project(theta + step)
             f_trial = residuals(trial, p)
             c_trial = huber_cost(f_trial, k)
             if c_trial <= cost:
@@ -399,11 +423,14 @@ class RobustLaterator:
         n = theta[3] if self.config.estimate_exponent else self.model.exponent
         delta = theta[:3][None, :] - q
         d2 = np.einsum("ij,ij->i", delta, delta) + SOFT_DISTANCE_M**2
-        f = (rssi - (self.model.rssi_at_1m_dbm - 5.0 * n * np.log10(d2))) * scale
+        offset = theta[4] if self.config.estimate_offset else 0.0
+        f = (rssi - (self.model.rssi_at_1m_dbm + offset - 5.0 * n * np.log10(d2))) * scale
         jac = np.zeros((idx.size, N_PARAMS))
         jac[:, :3] = (scale * (10.0 * n / LN10) / d2)[:, None] * delta
         if self.config.estimate_exponent:
             jac[:, 3] = scale * 5.0 * np.log10(d2)
+        if self.config.estimate_offset:
+            jac[:, 4] = -scale
         w = huber_weights(f, self.config.huber_k)
         h = w[:, None, None] * jac[:, :, None] * jac[:, None, :]
         b = (w * f)[:, None] * jac - np.einsum("nij,j->ni", h, theta)
@@ -411,12 +438,12 @@ class RobustLaterator:
         self.terms.moment_w[idx], self.terms.moment_q[idx] = scale, q
 
     def _prior_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Information, gradient and residuals of the exponent and height priors at the current θ."""
+        """Information, gradient and residuals of the exponent, height and offset priors at θ."""
         assert self._theta is not None
-        p = self._prior_problem()
-        info = np.diag([0.0, 0.0, 1.0 / p.sigma_z_m**2, 1.0 / p.sigma_n**2])
-        r = np.array([(self._theta[3] - p.n0) / p.sigma_n, (self._theta[2] - p.z0_m) / p.sigma_z_m])
-        grad = np.array([0.0, 0.0, r[1] / p.sigma_z_m, r[0] / p.sigma_n])
+        p, th = self._prior_problem(), self._theta
+        info = np.diag([0.0, 0.0, 1.0 / p.sigma_z_m**2, 1.0 / p.sigma_n**2, 1.0 / p.sigma_o_db**2])
+        r = np.array([(th[3] - p.n0) / p.sigma_n, (th[2] - p.z0_m) / p.sigma_z_m, th[4] / p.sigma_o_db])
+        grad = np.array([0.0, 0.0, r[1] / p.sigma_z_m, r[0] / p.sigma_n, r[2] / p.sigma_o_db])
         return info, grad, r
 
     def _prior_problem(self) -> Problem:
@@ -427,6 +454,7 @@ class RobustLaterator:
         return Problem(
             *empty, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
             z0, self.config.height_prior_sigma_m, self.config.estimate_exponent,
+            self.config.offset_prior_sigma_db, self.config.estimate_offset,
         )  # fmt: skip
 
     def _newton_step(self) -> np.ndarray:
@@ -437,7 +465,8 @@ class RobustLaterator:
         # The quadratic model is only trusted nearby: metres in position, a little in n.
         step[:3] *= min(1.0, MAX_STEP_M / max(float(np.linalg.norm(step[:3])), 1e-12))
         step[3] = float(np.clip(step[3], -0.2, 0.2))
-        return self._theta + step
+        step[4] = float(np.clip(step[4], -3.0, 3.0))
+        return project(self._theta + step)
 
     # -- the multi-start, spread over updates ------------------------------------------------------
 
@@ -483,7 +512,7 @@ class RobustLaterator:
         return Problem(
             q, rssi, scale, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
             float(np.average(q[:, 2], weights=scale)), self.config.height_prior_sigma_m,
-            self.config.estimate_exponent,
+            self.config.estimate_exponent, self.config.offset_prior_sigma_db, self.config.estimate_offset,
         )  # fmt: skip
 
     def seeds(self, problem: Problem) -> list[np.ndarray]:
@@ -494,7 +523,7 @@ class RobustLaterator:
         out = [] if self._theta is None else [self._theta.copy()]
         for offset in (2.0, -2.0, 6.0, -6.0):
             p = strongest + offset * across
-            out.append(np.array([p[0], p[1], problem.z0_m, problem.n0]))
+            out.append(np.array([p[0], p[1], problem.z0_m, problem.n0, 0.0]))
         return out
 
     def _best_seed(self, problem: Problem, iterations: int) -> tuple[np.ndarray, float]:
@@ -519,7 +548,9 @@ class RobustLaterator:
         theta = self._theta
         cov = self._covariance()
         floor = int(self.chunks.floor[int(np.argmax(self.chunks.sum_rssi[:n] / self.chunks.count[:n]))])
-        est = Estimate(theta[:3].copy(), cov[:3, :3], float(theta[3]), floor, self.measurements, n)
+        est = Estimate(
+            theta[:3].copy(), cov[:3, :3], float(theta[3]), floor, self.measurements, n, float(theta[4])
+        )
         if across_m < self.config.line_spread_m:
             problem = self.problem(self._subsample())
             self._mirror(est, theta, problem, centre, axis, across_m)
@@ -528,7 +559,7 @@ class RobustLaterator:
     def _covariance(self) -> np.ndarray:
         info_prior, _, r = self._prior_terms()
         info = self.terms.h_sum + info_prior
-        dof = max(self.chunks.size + 2 - N_PARAMS, 1)
+        dof = max(self.chunks.size + 3 - N_PARAMS, 1)
         scale = max(1.0, (self.terms.wf2_sum + float(r @ r)) / dof)
         return np.linalg.pinv(info) * scale
 

@@ -1,24 +1,28 @@
 """The seed's object probability map (002 §4.2.2) redone so that it fits: tiled, sparse, analytic.
 
 Instead of drawing a circle per measurement and Gaussian-blurring the whole map, each measurement adds
-its *ring log-likelihood* ``log(N(rssi; a - 10 n log10 d, sigma) + outlier)`` to the cells within
-``max_range_m`` of the receiver, computed in closed form from the cell's distance. Cells live in square
-tiles allocated only near receiver positions, per floor; a new tile is filled by replaying the pooled
+its *ring log-likelihood ratio* ``log(N(rssi; a - 10 n log10 d, sigma) + outlier) - log(outlier)`` to
+the cells within ``max_range_m`` of the receiver, computed in closed form from the cell's distance;
+cells out of range keep the outlier level, so nothing far away is touched. Cells live in square tiles
+allocated only near receiver positions, per floor; a new tile is filled by replaying the pooled
 history, and when the byte budget is reached the least likely tile is dropped (and stays excluded).
-Measurements are buffered and applied in batches, so one update costs microseconds amortised.
+Measurements are buffered in batches; each batch becomes jobs of one tile and a few receivers each,
+and every ``add`` runs ``jobs_per_update`` of them, so the work per measurement is bounded (``flush``
+runs the rest before the map is read).
 """
 
 from __future__ import annotations
 
-import math
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
 
-from sextant.services.detector.lateration import SOFT_DISTANCE_M, ChunkStore
+from sextant.services.detector.lateration import LN10, SOFT_DISTANCE_M, ChunkStore
 from sextant.services.detector.pathloss import PathLossModel
 
 TileKey = tuple[int, int, int]  # floor, tile column, tile row
+Job = tuple[TileKey, np.ndarray, np.ndarray, np.ndarray]  # tile, receivers xy, RSSI, count
 
 
 @dataclass(frozen=True)
@@ -33,10 +37,16 @@ class ObjectMapConfig:
     measurement_weight: float = 0.3
     """Measurements close together are correlated (shadowing): each counts for this much."""
     batch: int = 64
+    receivers_per_job: int = 64
+    """A job is one tile and at most this many receivers: tile_cells² x this bounds one job's work."""
+    jobs_per_update: int = 1
+    """Jobs run per ``add``; the jobs of a batch must take fewer adds than the batch has measurements."""
 
     def __post_init__(self) -> None:
         if self.cell_m <= 0.0 or self.tile_cells < 4 or self.max_range_m <= 0.0:
             raise ValueError("cell_m, max_range_m must be positive and tile_cells >= 4")
+        if min(self.batch, self.jobs_per_update, self.receivers_per_job) < 1:
+            raise ValueError("batch, jobs_per_update and receivers_per_job must be >= 1")
         if self.budget_bytes < self.tile_bytes:
             raise ValueError(f"budget_bytes {self.budget_bytes} is smaller than one tile")
 
@@ -68,38 +78,59 @@ class ObjectMap:
         self.excluded: set[TileKey] = set()
         self._history = ChunkStore(self.config.cell_m)
         self._pending: list[tuple[float, float, int, float]] = []
+        self._jobs: deque[Job] = deque()
+        self._open: dict[TileKey, int] = {}
+        """Jobs still queued per tile: such a tile is not complete, so it is not evicted yet."""
         n = self.config.tile_cells
         ix, iy = np.meshgrid(np.arange(n), np.arange(n))
         self._offsets = np.column_stack([ix.ravel(), iy.ravel()]).astype(float) * self.config.cell_m
         self._offsets += 0.5 * self.config.cell_m
+        self._offsets32 = self._offsets.astype(np.float32)
 
     def add(self, position_m: np.ndarray, floor: int, rssi_dbm: float) -> None:
         self._pending.append((float(position_m[0]), float(position_m[1]), int(floor), float(rssi_dbm)))
         if len(self._pending) >= self.config.batch:
-            self.flush()
+            self._queue_pending()
+        self._run_jobs(self.config.jobs_per_update)
 
     def flush(self) -> None:
+        """Apply everything measured so far (before reading the map)."""
+        self._queue_pending()
+        self._run_jobs(len(self._jobs))
+
+    def _queue_pending(self) -> None:
         if not self._pending:
             return
         batch = np.array(self._pending, float)
         self._pending.clear()
         for floor in np.unique(batch[:, 2]).astype(int):
-            self._apply_floor(batch[batch[:, 2] == floor], int(floor))
+            self._queue_floor(batch[batch[:, 2] == floor], int(floor))
 
-    def _apply_floor(self, batch: np.ndarray, floor: int) -> None:
-        near = self._tiles_near(batch[:, :2], floor)
-        # Tiles out of every receiver's range get the likelihood of an unexplained measurement.
-        far_ll = self.config.measurement_weight * len(batch) * math.log(self.config.outlier_density)
-        for key in set(self.tiles).difference(near):
-            if key[0] == floor:
-                self.tiles[key] += np.float32(far_ll)
-        for key in near:
+    def _queue_floor(self, batch: np.ndarray, floor: int) -> None:
+        for key in self._tiles_near(batch[:, :2], floor):
             if key not in self.tiles:
                 self._create(key)
-            self.tiles[key] += self._ring(key, batch[:, :2], batch[:, 3], np.ones(len(batch)))
+            self._push((key, batch[:, :2], batch[:, 3], np.ones(len(batch))))
         for x, y, _, rssi in batch:
             self._history.add(np.array([x, y, 0.0]), floor, rssi, 0.0)
         self._enforce_budget()
+
+    def _push(self, job: Job) -> None:
+        key, xy, rssi, count = job
+        step = self.config.receivers_per_job
+        for start in range(0, len(rssi), step):
+            part = slice(start, start + step)
+            self._jobs.append((key, xy[part], rssi[part], count[part]))
+            self._open[key] = self._open.get(key, 0) + 1
+
+    def _run_jobs(self, count: int) -> None:
+        for _ in range(min(count, len(self._jobs))):
+            key, xy, rssi, weight = self._jobs.popleft()
+            self._open[key] -= 1
+            if not self._open[key]:
+                del self._open[key]
+            if key in self.tiles:  # else evicted meanwhile
+                self.tiles[key] += self._ring(key, xy, rssi, weight)
 
     def _tiles_near(self, xy: np.ndarray, floor: int) -> list[TileKey]:
         t, r = self.config.tile_m, self.config.max_range_m
@@ -115,36 +146,42 @@ class ObjectMap:
         return keys
 
     def _ring(self, key: TileKey, xy: np.ndarray, rssi: np.ndarray, count: np.ndarray) -> np.ndarray:
-        """Σ over receivers of weight · log(N(rssi; model(d), sigma) + outlier) for each cell of a tile.
-
-        Receivers out of range of the whole tile add a constant; only the others are evaluated per cell.
-        """
+        """Σ over receivers of weight · (log(N(rssi; model(d), sigma) + outlier) - log(outlier)) for each
+        cell of a tile; a receiver out of range of a cell adds nothing."""
         t, r = self.config.tile_m, self.config.max_range_m
         origin = np.array([key[1], key[2]], float) * t
         nearest = np.clip(xy, origin, origin + t)
         near = np.linalg.norm(nearest - xy, axis=1) <= r
-        weight = self.config.measurement_weight * count
-        log_outlier = math.log(self.config.outlier_density)
-        out = np.full(self._offsets.shape[0], float(weight[~near].sum()) * log_outlier)
-        if near.any():
-            xy, rssi, weight = xy[near], rssi[near], weight[near]
-            cells = self._offsets + origin
-            d2 = ((cells[:, None, :] - xy[None, :, :]) ** 2).sum(axis=2) + SOFT_DISTANCE_M**2
-            predicted = self.model.rssi_at_1m_dbm - 5.0 * self.model.exponent * np.log10(d2)
-            z = (rssi[None, :] - predicted) / self.model.sigma_of_db(rssi)[None, :]
-            ll = np.log(np.exp(-0.5 * z * z) + self.config.outlier_density)
-            out += np.where(d2 <= r * r, ll, log_outlier) @ weight
-        return out.astype(np.float32)
+        out = np.zeros(self._offsets.shape[0], np.float32)
+        if not near.any():
+            return out
+        # float32 relative to the tile's corner, and z as c1 + c2 ln d²: the costly part of every update.
+        rel = (xy[near] - origin).astype(np.float32)
+        rssi = rssi[near]
+        sigma = self.model.sigma_of_db(rssi)
+        c1 = ((rssi - self.model.rssi_at_1m_dbm) / sigma).astype(np.float32)
+        c2 = (5.0 * self.model.exponent / LN10 / sigma).astype(np.float32)
+        weight = (self.config.measurement_weight * count[near]).astype(np.float32)
+        cx, cy = self._offsets32[:, 0:1], self._offsets32[:, 1:2]
+        d2 = (cx - rel[:, 0]) ** 2 + (cy - rel[:, 1]) ** 2 + np.float32(SOFT_DISTANCE_M**2)
+        z = c1 + c2 * np.log(d2)
+        ratio = np.log1p(np.exp(np.float32(-0.5) * z * z) * np.float32(1.0 / self.config.outlier_density))
+        ratio[d2 > np.float32(r * r)] = 0.0
+        return ratio @ weight
 
     def _create(self, key: TileKey) -> None:
+        """A new tile, and jobs that replay the history within range of it (``batch`` receivers each)."""
+        self.tiles[key] = np.zeros(self.config.tile_cells**2, np.float32)
         n = self._history.size
-        tile = np.zeros(self.config.tile_cells**2, np.float32)
-        if n:
-            q, rssi, count = self._history.view()
-            mine = self._history.floor[:n] == key[0]
-            if mine.any():
-                tile += self._ring(key, q[mine, :2], rssi[mine], count[mine])
-        self.tiles[key] = tile
+        if not n:
+            return
+        q, rssi, count = self._history.view()
+        t, r = self.config.tile_m, self.config.max_range_m
+        origin = np.array([key[1], key[2]], float) * t
+        nearest = np.clip(q[:, :2], origin, origin + t)
+        mine = (self._history.floor[:n] == key[0]) & (np.linalg.norm(nearest - q[:, :2], axis=1) <= r)
+        if mine.any():
+            self._push((key, q[mine, :2], rssi[mine], count[mine]))
 
     def _enforce_budget(self) -> None:
         per_floor: dict[int, list[TileKey]] = {}
@@ -154,7 +191,8 @@ class ObjectMap:
         for keys in per_floor.values():
             if len(keys) <= limit:
                 continue
-            by_best = sorted(keys, key=lambda k: float(self.tiles[k].max()))
+            # Complete tiles first: one still being filled only looks unlikely.
+            by_best = sorted(keys, key=lambda k: (k in self._open, float(self.tiles[k].max())))
             for key in by_best[: len(keys) - limit]:
                 del self.tiles[key]
                 self.excluded.add(key)
