@@ -131,8 +131,9 @@ def issue(directory: Path, plan: CertPlan, allow_in_repository: bool = False) ->
     return cert, key
 
 
-def copy_host_pki(source: Path, name: str, target: Path) -> list[Path]:
-    """Copy ``ca.pem`` and ``<name>``'s pair (not the CA key) from ``source`` to ``target``."""
+def copy_host_pki(source: Path, name: str, target: Path, owner: tuple[int, int] | None = None) -> list[Path]:
+    """Copy ``ca.pem`` and ``<name>``'s pair (not the CA key) from ``source`` to ``target``; ``owner``
+    (uid, gid): the user the services run as, who must read the key (still mode 0600)."""
     files = [(f"{CA_NAME}.pem", 0o644), (f"{name}.pem", 0o644), (f"{name}.key", 0o600)]
     missing = [n for n, _ in files if not (source / n).exists()]
     if missing:
@@ -145,4 +146,7 @@ def copy_host_pki(source: Path, name: str, target: Path) -> list[Path]:
         shutil.copyfile(source / file_name, dest)
         dest.chmod(mode)
         copied.append(dest)
+    if owner is not None:
+        for path in [target, *copied]:
+            os.chown(path, *owner)
     return copied

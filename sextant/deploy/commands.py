@@ -1,4 +1,4 @@
-"""``sextant deploy install|router`` and ``sextant certs init|robot|base``.
+"""``sextant deploy install|router|mote`` and ``sextant certs init|robot|base``.
 
 ``deploy install`` writes a host's systemd units, its configuration (``/etc/sextant/sextant.toml``, kept
 if it exists) and identity (``/etc/sextant/sextant.env``), copies its certificates, and enables the
@@ -15,7 +15,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from sextant.deploy import certs, fleet, router, toml, units
+from sextant.deploy import certs, fleet, mote, router, toml, units
 from sextant.errors import CommandError
 
 log = logging.getLogger(__name__)
@@ -50,6 +50,10 @@ def _register_deploy(sub: argparse._SubParsersAction) -> None:
     r = deploy.add_parser("router", help="run this host's Zenoh router ([router] of the config)")
     r.add_argument("--config", required=True, type=Path)
     r.set_defaults(func=lambda args: router.main(args.config))
+    m = deploy.add_parser("mote", help="run a robot's fallback-radio bridge ([mote] of the config)")
+    m.add_argument("--config", required=True, type=Path)
+    m.add_argument("--robot", required=True, help="this robot's name")
+    m.set_defaults(func=lambda args: mote.main(args.config, args.robot))
 
 
 def _register_certs(sub: argparse._SubParsersAction) -> None:
@@ -106,8 +110,10 @@ def cmd_install(args: argparse.Namespace) -> int:
     for name, text in unit_files.items():
         (unit_dir / name).write_text(text)
     _write_config(root, args, plan, fleet_plan)
+    owner = _make_user(root, plan) if plan.user else None
     if args.pki is not None:
-        certs.copy_host_pki(args.pki.expanduser(), args.robot, _under(root, units.CONFIG_DIR / "pki"))
+        target = _under(root, units.CONFIG_DIR / "pki")
+        certs.copy_host_pki(args.pki.expanduser(), args.robot, target, owner)
     print(f"wrote {', '.join(unit_files)} to {unit_dir}")
     if not args.no_enable:
         _enable(root, f"sextant-{args.role}.target")
@@ -129,6 +135,27 @@ def _write_config(
     config.write_text(
         toml.dumps(document, f"Sextant {args.role} {args.robot!r}: written by `sextant deploy install`.")
     )
+
+
+def _make_user(root: Path, plan: units.UnitPlan) -> tuple[int, int] | None:
+    """Write the sysusers.d entry and let systemd-sysusers make the user; its (uid, gid) under ``root``."""
+    entry = root / units.SYSUSERS
+    entry.parent.mkdir(parents=True, exist_ok=True)
+    entry.write_text(units.sysusers(plan))
+    tool = shutil.which("systemd-sysusers")
+    if tool is None:
+        log.warning("systemd-sysusers is not installed: user %r is made at boot", plan.user)
+        return None
+    argv = [tool, str(entry)] if root.resolve() == Path("/") else [tool, f"--root={root}", str(entry)]
+    done = subprocess.run(argv, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise CommandError(f"systemd-sysusers failed: {done.stderr.strip()}")
+    passwd = root / "etc" / "passwd"
+    for line in passwd.read_text().splitlines() if passwd.exists() else []:
+        fields = line.split(":")
+        if fields[0] == plan.user:
+            return int(fields[2]), int(fields[3])
+    raise CommandError(f"{passwd}: systemd-sysusers did not make user {plan.user!r}")
 
 
 def _enable(root: Path, target: str) -> None:

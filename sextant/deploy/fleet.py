@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sextant.deploy import compact
 from sextant.services.bus import streams as st
 
 ROUTER_PORT = 7447
@@ -39,6 +40,11 @@ DECLARATIONS = [
 ]  # fmt: skip
 SUBSCRIPTIONS = ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"]
 BASE_CN = "base"
+FALLBACK_KEYS = ("low_pass_filter", "transport/link/tx/lease", "transport/unicast/accept_timeout")
+"""What the base router takes of :func:`~sextant.deploy.compact.constrained_link_settings` when robots
+also reach it over a fallback radio. Each side expires the other after the lease the *other* advertises:
+the base still notices a silent robot within the robot's lease, while a robot's router notices a lost
+base at its next send (answered with a reset) or after the base's long lease."""
 
 
 @dataclass
@@ -76,6 +82,13 @@ class FleetPlan:
     robot_local_port: int = ROUTER_PORT
     lease_ms: int = 3000
     """Zenoh lease: a silent radio link is declared lost after this long."""
+    reconnect_ms: int = 1000
+    """A robot's router retries a lost base at most this far apart (Zenoh's default backs off to 4 s),
+    so records flow again within about this long of the link coming back."""
+    fallback_interfaces: list[str] = field(default_factory=list)
+    """The base's interfaces on a fallback radio of a few hundred bit/s (the robots' mote bridges come
+    in there): nothing over 96 B leaves by them, handshakes may take minutes, and the base router
+    advertises a long lease so that its keep-alives do not fill them."""
 
     def validate(self) -> None:
         if not self.base_endpoints:
@@ -108,8 +121,10 @@ def _rule(rule_id: str, messages: list[str], keys: list[str], flow: str, allow: 
 
 def access_control(plan: FleetPlan) -> dict[str, Any]:
     """The base router's ``access_control`` table for ``plan``'s robots."""
-    rules = [_rule("base-all-in", ALL_MESSAGES, ["**"], "ingress"),
-             _rule("base-all-out", ALL_MESSAGES, ["**"], "egress")]  # fmt: skip
+    # ``**`` does not match a verbatim chunk (``@alive``): presence needs its own key expression.
+    everything = ["**", f"{st.ALIVE}/**"]
+    rules = [_rule("base-all-in", ALL_MESSAGES, everything, "ingress"),
+             _rule("base-all-out", ALL_MESSAGES, everything, "egress")]  # fmt: skip
     subjects: list[dict[str, Any]] = [
         {"id": "base-local", "interfaces": ["lo"], "link_protocols": ["tcp"]},
         {"id": "base-cert", "cert_common_names": [BASE_CN]},
@@ -159,6 +174,9 @@ def base_config(plan: FleetPlan, pki: Pki, data_dir: Path) -> dict[str, Any]:
     plan.validate()
     local = f"tcp/127.0.0.1:{plan.base_local_port}"
     router_zenoh = {**_common(plan), **tls_settings(pki, listen=True), "access_control": access_control(plan)}
+    if plan.fallback_interfaces:
+        narrow = compact.constrained_link_settings(plan.fallback_interfaces)
+        router_zenoh.update({key: narrow[key] for key in FALLBACK_KEYS})
     return {
         "bus": {"mode": "client", "connect": [local], "zenoh": _common(plan)},
         "router": {
@@ -182,7 +200,15 @@ def robot_config(plan: FleetPlan, pki: Pki, data_dir: Path) -> dict[str, Any]:
             # A router connects to every endpoint it is given and retries each: the fallback link is up
             # whenever the primary is down.
             "connect": list(plan.base_endpoints),
-            "zenoh": {**_common(plan), **tls_settings(pki, listen=False)},
+            "zenoh": {
+                **_common(plan),
+                **tls_settings(pki, listen=False),
+                "connect/retry": {
+                    "period_init_ms": min(500, plan.reconnect_ms),
+                    "period_max_ms": plan.reconnect_ms,
+                    "period_increase_factor": 2,
+                },
+            },
         },
         "service": {"data_dir": str(data_dir)},
     }

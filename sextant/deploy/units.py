@@ -22,6 +22,10 @@ CONFIG_DIR = Path("/etc/sextant")
 STATE_DIR = Path("/var/lib/sextant")
 UNIT_DIR = Path("etc/systemd/system")
 """Where units go, relative to the root."""
+SYSUSERS = Path("usr/lib/sysusers.d/sextant.conf")
+"""The sysusers.d entry that makes the services' user, relative to the root."""
+DEVICE_GROUPS = "dialout video"
+"""Serial ports (laser, base, gyro, CO2 bridge) and cameras."""
 
 
 @dataclass
@@ -34,6 +38,8 @@ class UnitPlan:
     """The interpreter whose environment has Sextant installed."""
     watchdog_s: int = 30
     restart_s: int = 2
+    user: str = "sextant"
+    """The system user the services run as (made by systemd-sysusers); empty: root."""
 
     def validate(self) -> None:
         if self.role not in ROLES:
@@ -52,9 +58,20 @@ class UnitPlan:
         return CONFIG_DIR / "sextant.env"
 
 
+def _user_lines(plan: UnitPlan) -> str:
+    if not plan.user:
+        return ""
+    return f"User={plan.user}\nGroup={plan.user}\nSupplementaryGroups={DEVICE_GROUPS}\n"
+
+
+def sysusers(plan: UnitPlan) -> str:
+    """The ``sysusers.d`` line of the services' system user (home: the state directory)."""
+    return f'u {plan.user} - "Sextant services" {STATE_DIR}\n'
+
+
 def _service_section(plan: UnitPlan, exec_start: str) -> str:
     return f"""[Service]
-Type=notify
+{_user_lines(plan)}Type=notify
 NotifyAccess=main
 EnvironmentFile={plan.environment}
 Environment=PYTHONUNBUFFERED=1

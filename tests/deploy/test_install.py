@@ -67,7 +67,13 @@ def test_install_writes_verified_units_configs_and_enables_the_target(
     target = (unit_dir / f"sextant-{role}.target").read_text()
     assert all(f"sextant@{s}.service" in target for s in units.ROLE_SERVICES[role])
 
+    assert "User=sextant" in template and "SupplementaryGroups=dialout video" in template
+    passwd = (root / "etc" / "passwd").read_text().splitlines()
+    users = {line.split(":")[0]: line.split(":") for line in passwd}
+    assert "sextant" in users, "systemd-sysusers did not make the services' user"
     etc = root / "etc" / "sextant"
+    key = etc / "pki" / f"{name}.key"
+    assert key.stat().st_uid == int(users["sextant"][2]), "the services' user cannot read its key"
     assert (etc / "sextant.env").read_text() == f"SEXTANT_ROBOT={name}\n"
     assert (etc / "pki" / f"{name}.key").stat().st_mode & 0o077 == 0
     assert not (etc / "pki" / "ca.key").exists(), "the CA key must stay on the operator's machine"

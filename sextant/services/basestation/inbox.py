@@ -4,6 +4,10 @@ Records of one (robot, source, epoch) are accepted strictly in sequence: the nex
 stored, an earlier one is a duplicate (acknowledged again, not stored), a later one means a gap (not
 stored; the robot's go-back-N sender will fill it). The stored record keeps the robot's stamp and the
 stamp corrected to the base clock.
+
+Compact summaries (previews of records sent over a fallback link, :mod:`sextant.deploy.compact`) are
+kept apart in ``summaries``, once each, and never count as records; faults a robot reports outside its
+outbox (a full disk) are kept in ``faults``.
 """
 
 from __future__ import annotations
@@ -14,7 +18,8 @@ import threading
 from dataclasses import dataclass
 from pathlib import Path
 
-from sextant.schemas import RecordEnvelope
+from sextant.deploy.compact import Summary
+from sextant.schemas import Alert, RecordEnvelope
 from sextant.services.bus.outbox import open_db
 
 _SCHEMA = """
@@ -24,6 +29,15 @@ CREATE TABLE IF NOT EXISTS records (
     stamp_ns INTEGER NOT NULL, corrected_stamp_ns INTEGER NOT NULL, clock_offset_ns INTEGER NOT NULL,
     received_ns INTEGER NOT NULL, payload BLOB NOT NULL,
     PRIMARY KEY (robot, source, epoch, seq)
+);
+CREATE TABLE IF NOT EXISTS summaries (
+    robot TEXT NOT NULL, source TEXT NOT NULL, seq INTEGER NOT NULL, stream TEXT NOT NULL,
+    stamp_s INTEGER NOT NULL, received_ns INTEGER NOT NULL, payload BLOB NOT NULL,
+    PRIMARY KEY (robot, source, seq, stream, stamp_s)
+);
+CREATE TABLE IF NOT EXISTS faults (
+    robot TEXT NOT NULL, source TEXT NOT NULL, code TEXT NOT NULL, text TEXT NOT NULL,
+    stamp_ns INTEGER NOT NULL, received_ns INTEGER NOT NULL
 );
 CREATE TABLE IF NOT EXISTS progress (
     robot TEXT NOT NULL, source TEXT NOT NULL, epoch TEXT NOT NULL, upto_seq INTEGER NOT NULL,
@@ -127,6 +141,39 @@ class Inbox:
     def count(self) -> int:
         with self._lock:
             return int(self._db.execute("SELECT COUNT(*) FROM records").fetchone()[0])
+
+    def add_summary(
+        self, robot: str, source: str, summary: Summary, payload: bytes, received_ns: int
+    ) -> bool:
+        """Keep a summary once; False if it was already there."""
+        with self._lock:
+            cur = self._db.execute(
+                "INSERT OR IGNORE INTO summaries VALUES (?,?,?,?,?,?,?)",
+                (robot, source, summary.seq, summary.stream, summary.stamp_s, received_ns, payload),
+            )
+        return cur.rowcount == 1
+
+    def summaries(self, robot: str | None = None) -> list[tuple[str, str, int, str]]:
+        """``(robot, source, seq, stream)`` of the stored summaries, in arrival order."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT robot, source, seq, stream FROM summaries "
+                "WHERE ? IS NULL OR robot = ? ORDER BY rowid",
+                (robot, robot),
+            ).fetchall()
+        return [tuple(row) for row in rows]
+
+    def add_fault(self, alert: Alert, received_ns: int) -> None:
+        h = alert.header
+        row = (h.robot, alert.source, alert.code, alert.text, h.stamp_ns, received_ns)
+        with self._lock:
+            self._db.execute("INSERT INTO faults VALUES (?,?,?,?,?,?)", row)
+
+    def faults(self) -> list[tuple[str, str, str]]:
+        """``(robot, source, code)`` of the reported faults, in arrival order."""
+        with self._lock:
+            rows = self._db.execute("SELECT robot, source, code FROM faults ORDER BY rowid").fetchall()
+        return [tuple(row) for row in rows]
 
 
 def connect_readonly(path: str | Path) -> sqlite3.Connection:

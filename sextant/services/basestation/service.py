@@ -2,7 +2,15 @@
 corrects their stamps by the robot's measured clock offset and republishes them for the fleet.
 
 A record is only accepted once the sending service's clock offset is known (a probe is sent as soon
-as its liveliness token appears), so every stored stamp is a corrected one.
+as its liveliness token appears), so every stored stamp is a corrected one. An envelope that is not what
+it claims (robot in the header other than the key's, an unknown record stream, a type that is not the
+stream's, larger than :data:`MAX_RECORD_BYTES`) is refused and counted, never stored.
+
+The operator hears of faults as ``Alert`` records at ``sx/base/records/<robot>/alert`` (kept in the
+inbox's ``faults`` too): a robot service gone from the bus (``presence.lost``) and back
+(``presence.back``), a clock off, a fault a robot reports outside its outbox (``outbox.full``). Compact
+summaries (``sx/<robot>/compact/<source>``, sent over a fallback link) are kept as previews and
+republished at ``sx/base/compact/<robot>/<source>``.
 """
 
 from __future__ import annotations
@@ -16,11 +24,16 @@ from pathlib import Path
 from google.protobuf.message import Message
 
 from sextant import schemas
+from sextant.deploy import compact
 from sextant.schemas import Ack, Alert, ClockProbe, RecordEnvelope, Severity
 from sextant.services.basestation.inbox import Inbox, Verdict
 from sextant.services.bus import streams as st
 from sextant.services.bus.clock import ClockOffsetEstimator, describe_offset, probe_result
+from sextant.services.bus.session import Received
 from sextant.services.bus.shell import ServiceContext
+
+MAX_RECORD_BYTES = 1 << 20
+"""Largest record payload the base stores (a camera frame is a stream, never a record)."""
 
 log = logging.getLogger(__name__)
 
@@ -49,14 +62,19 @@ class Basestation:
         self._probe_now = threading.Event()
         self._lock = threading.Lock()
         self._envelopes: queue.Queue[RecordEnvelope] = queue.Queue()
+        self._presence: queue.Queue[tuple[str, str, bool]] = queue.Queue()
+        self._lost: set[tuple[str, str]] = set()
 
     def start(self) -> None:
         bus = self.ctx.bus
         bus.subscribe(f"{st.PREFIX}/*/rec/*", self.on_envelope, RecordEnvelope, st.ENVELOPE.qos)
+        bus.subscribe_raw(f"{st.PREFIX}/*/compact/*", self.on_summary, compact.COMPACT)
+        bus.subscribe(f"{st.PREFIX}/*/fault/*", self.on_fault, Alert, st.ACK.qos)
         liveliness = bus.session.liveliness()
         self._alive_sub = liveliness.declare_subscriber(f"{st.ALIVE}/**", self._on_alive, history=True)
         threading.Thread(target=self._probe_loop, name="probes", daemon=True).start()
         threading.Thread(target=self._records_loop, name="records", daemon=True).start()
+        threading.Thread(target=self._presence_loop, name="presence", daemon=True).start()
 
     def close(self) -> None:
         self._alive_sub.undeclare()
@@ -74,7 +92,33 @@ class Basestation:
                 self.alive.add(who)
             else:
                 self.alive.discard(who)
+        self._presence.put((*who, sample.kind == sample.kind.PUT))
         self._probe_now.set()
+
+    def _presence_loop(self) -> None:
+        """Tell the operator when a robot service leaves the bus (killed, link cut) and comes back."""
+        while not self.ctx.stop.is_set():
+            try:
+                robot, service, present = self._presence.get(timeout=0.5)
+            except queue.Empty:
+                continue
+            if not present:
+                self._lost.add((robot, service))
+                self.alert(
+                    robot, "presence.lost", f"{robot}/{service} left the bus", Severity.SEVERITY_WARNING
+                )
+            elif (robot, service) in self._lost:
+                self._lost.discard((robot, service))
+                self.alert(robot, "presence.back", f"{robot}/{service} is back", Severity.SEVERITY_INFO)
+
+    def alert(self, robot: str, code: str, text: str, severity: int, source: str = "basestation") -> None:
+        """An alert for the operator about ``robot``, kept in the inbox's faults."""
+        alert = Alert(severity=severity, code=code, text=text, source=source)  # type: ignore[arg-type]
+        alert.header.stamp_ns = self.ctx.now_ns()
+        alert.header.robot = robot
+        self.inbox.add_fault(alert, self.ctx.now_ns())
+        self._count(f"alerts_{code}")
+        self.ctx.bus.put(st.base_record_key(robot, "alert"), alert, st.RECORD)
 
     def _probe_loop(self) -> None:
         while not self.ctx.stop.is_set():
@@ -108,19 +152,43 @@ class Basestation:
         self._alerted.add((robot, service))
         text = f"clock of {robot}/{service} is {describe_offset(offset_ns)} off; its stamps are corrected"
         log.warning(text)
-        alert = Alert(
-            severity=Severity.SEVERITY_WARNING, code="clock.offset", text=text, source="basestation"
-        )
-        alert.header.stamp_ns = self.ctx.now_ns()
-        alert.header.robot = robot
-        self.ctx.bus.put(st.base_record_key(robot, "alert"), alert, st.RECORD)
+        self.alert(robot, "clock.offset", text, Severity.SEVERITY_WARNING)
 
     # -- records -----------------------------------------------------------------------------------
 
-    def on_envelope(self, _key: str, msg: Message) -> None:
-        """Bus thread: queue the envelope; the records thread stores them in batches."""
+    def on_envelope(self, key: str, msg: Message) -> None:
+        """Bus thread: check and queue the envelope; the records thread stores them in batches."""
         assert isinstance(msg, RecordEnvelope)
+        problem = envelope_problem(key, msg)
+        if problem:
+            self._count("records_refused")
+            log.warning("refused a record on %s: %s", key, problem)
+            return
         self._envelopes.put(msg)
+
+    def on_summary(self, rx: Received) -> None:
+        """A compact summary (fallback link): kept once as a preview and shown to the operator."""
+        _prefix, robot, _compact, source = rx.key.split("/")
+        try:
+            summary = compact.decode(rx.payload)
+        except ValueError as exc:
+            self._count("summaries_refused")
+            log.warning("refused a summary on %s: %s", rx.key, exc)
+            return
+        if self.inbox.add_summary(robot, source, summary, rx.payload, self.ctx.now_ns()):
+            self._count("summaries_stored")
+            key = f"{st.PREFIX}/{st.BASE}/compact/{robot}/{source}"
+            self.ctx.bus.put_raw(key, rx.payload, "compact", compact.COMPACT)
+
+    def on_fault(self, key: str, msg: Message) -> None:
+        """A fault a robot service reports outside its outbox (its disk is full)."""
+        assert isinstance(msg, Alert)
+        robot = key.split("/")[1]
+        if msg.header.robot != robot:
+            self._count("faults_refused")
+            log.warning("refused a fault on %s naming robot %r", key, msg.header.robot)
+            return
+        self.alert(robot, msg.code or "fault", msg.text, msg.severity, msg.source or key.split("/")[3])
 
     def _records_loop(self) -> None:
         while not self.ctx.stop.is_set():
@@ -178,6 +246,27 @@ class Basestation:
             env.type_name,
             st.RECORD,
         )
+
+
+def envelope_problem(key: str, env: RecordEnvelope) -> str | None:
+    """Why the envelope received on ``key`` must not be stored, or None."""
+    robot, source = key.split("/")[1], key.split("/")[3]
+    if env.header.robot != robot or env.source != source:
+        return f"it names {env.header.robot}/{env.source}, the key {robot}/{source}"
+    stream = st.STREAMS.get(env.stream)
+    if stream is None or not stream.record:
+        return f"{env.stream!r} is not a record stream"
+    if env.type_name != schemas.type_name(stream.type):
+        return f"a {env.stream} record is a {schemas.type_name(stream.type)}, not {env.type_name!r}"
+    if len(env.payload) > MAX_RECORD_BYTES:
+        return f"its payload of {len(env.payload)} B is over {MAX_RECORD_BYTES} B"
+    if not env.epoch or env.header.seq <= 0:
+        return "it has no epoch or sequence number"
+    try:
+        stream.type().ParseFromString(env.payload)
+    except Exception as exc:  # protobuf's DecodeError, or worse
+        return f"its payload is not a {env.stream} record ({exc})"
+    return None
 
 
 def run(ctx: ServiceContext) -> None:

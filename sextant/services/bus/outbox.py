@@ -7,6 +7,17 @@ strictly in order and acknowledges cumulatively, so the sender is a simple go-ba
 window of pending records, and after a silence (or when the base reappears) starts again from the
 oldest unacknowledged one. A record is durable (``synchronous=FULL``) when :meth:`Outbox.append`
 returns; a SIGKILL or a power cut after that loses nothing.
+
+When the broad link is gone or too slow (records pending and no acknowledgement for
+``degraded_after_s``), the sender also publishes a *compact summary* (:mod:`sextant.deploy.compact`) of
+each pending detection, alert and mark result, once, at ``sx/<robot>/compact/<source>``, paced to
+``compact_rate_hz``: a fallback radio (the SubT 60 B/s network) carries those. The full records stay in
+the outbox and go out as usual when acknowledgements resume; the base stores summaries apart, as
+previews, so nothing is counted twice. A disk that is full makes :meth:`Outbox.append` raise
+:class:`OutboxFull` (what is already stored stays stored and is still sent); the sender reports it at
+once on ``sx/<robot>/fault/<source>`` as an ``Alert`` (code ``outbox.full``, at most once a second) and as
+a compact summary, and, as soon as acknowledged records have made room, durably: an ``outbox.full``
+alert record saying how many records were refused.
 """
 
 from __future__ import annotations
@@ -16,12 +27,14 @@ import sqlite3
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
 
 from google.protobuf.message import Message
 
 from sextant import schemas
-from sextant.schemas import Ack, RecordEnvelope
+from sextant.deploy import compact
+from sextant.schemas import Ack, Alert, RecordEnvelope, Severity
 from sextant.services.bus import streams as st
 from sextant.services.bus.session import Bus, Received
 
@@ -39,6 +52,19 @@ CREATE TABLE IF NOT EXISTS outbox (
 """
 
 
+class OutboxFull(OSError):
+    """The outbox's disk (or its size limit) is full: the record was not stored."""
+
+
+def fault_key(robot: str, source: str) -> str:
+    """Where a robot service reports a fault that its outbox cannot hold (an ``Alert``)."""
+    return f"{st.PREFIX}/{robot}/fault/{source}"
+
+
+def _is_full(exc: sqlite3.Error) -> bool:
+    return getattr(exc, "sqlite_errorcode", None) == sqlite3.SQLITE_FULL or "full" in str(exc)
+
+
 def open_db(path: Path, synchronous: str = "FULL") -> sqlite3.Connection:
     """An SQLite connection in WAL mode, autocommit (transactions are explicit)."""
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -51,14 +77,23 @@ def open_db(path: Path, synchronous: str = "FULL") -> sqlite3.Connection:
 class Outbox:
     """Durable store of one source's records (thread-safe)."""
 
-    def __init__(self, path: str | Path, robot: str, source: str, synchronous: str = "FULL") -> None:
+    def __init__(
+        self, path: str | Path, robot: str, source: str, synchronous: str = "FULL", max_pages: int = 0
+    ) -> None:
+        """``max_pages`` > 0 caps the database at that many pages (a size-limited outbox)."""
         self.path = Path(path)
         self.robot = robot
         self.source = source
         self._lock = threading.Lock()
         self._db = open_db(self.path, synchronous)
+        self.on_full: list[Callable[[str], None]] = []
+        """Called (with the error text) whenever an append fails for lack of space."""
+        self.refused = 0
+        """Appends refused for lack of space and not yet recorded (see :class:`OutboxSender`)."""
         with self._lock:
             self._db.executescript(_SCHEMA)
+            if max_pages > 0:
+                self._db.execute(f"PRAGMA max_page_count = {int(max_pages)}")
             row = self._db.execute("SELECT value FROM meta WHERE key = 'epoch'").fetchone()
             if row is None:
                 self._db.execute("INSERT INTO meta VALUES ('epoch', ?)", (uuid.uuid4().hex,))
@@ -76,12 +111,21 @@ class Outbox:
             raise ValueError(f"{stream_name!r} is a stream, not a record: publish it instead")
         if not isinstance(msg, stream.type):
             raise TypeError(f"record {stream_name!r} is a {schemas.type_name(stream.type)}")
-        with self._lock:
-            cur = self._db.execute(
-                "INSERT INTO outbox (stream, type_name, stamp_ns, payload) VALUES (?, ?, ?, ?)",
-                (stream_name, schemas.type_name(msg), msg.header.stamp_ns, msg.SerializeToString()),
-            )
-            return int(cur.lastrowid or 0)
+        try:
+            with self._lock:
+                cur = self._db.execute(
+                    "INSERT INTO outbox (stream, type_name, stamp_ns, payload) VALUES (?, ?, ?, ?)",
+                    (stream_name, schemas.type_name(msg), msg.header.stamp_ns, msg.SerializeToString()),
+                )
+                return int(cur.lastrowid or 0)
+        except sqlite3.OperationalError as exc:
+            if not _is_full(exc):
+                raise
+            self.refused += 1
+            text = f"outbox {self.path} is full: {stream_name} record not stored ({exc})"
+            for callback in list(self.on_full):
+                callback(text)
+            raise OutboxFull(text) from exc
 
     def pending(self, from_seq: int = 0, limit: int = 256) -> list[RecordEnvelope]:
         """Unacknowledged records with ``seq >= from_seq``, oldest first."""
@@ -131,21 +175,42 @@ class Outbox:
 
 
 class OutboxSender:
-    """Sends an outbox's records over the bus and deletes them as the base acknowledges (go-back-N)."""
+    """Sends an outbox's records over the bus and deletes them as the base acknowledges (go-back-N).
 
-    def __init__(self, bus: Bus, outbox: Outbox, window: int = 256, retransmit_s: float = 1.0) -> None:
+    ``degraded_after_s``: records pending this long without an acknowledgement mean the broad link is
+    gone or too slow; then compact summaries go out too (at most ``compact_rate_hz``), until
+    acknowledgements resume. (Silence counts from the later of the last acknowledgement and the moment
+    records became pending, so an idle sender is not "degraded" by its first new record.) ``state`` is
+    ``"ok"`` or ``"degraded"``; ``counters`` counts summaries, full-outbox refusals and degraded periods.
+    """
+
+    def __init__(
+        self, bus: Bus, outbox: Outbox, window: int = 256, retransmit_s: float = 1.0,
+        degraded_after_s: float = 3.0, compact_rate_hz: float = 2.0,
+    ) -> None:  # fmt: skip
         self.bus = bus
         self.outbox = outbox
         self.window = window
         self.retransmit_s = retransmit_s
+        self.degraded_after_s = degraded_after_s
+        self.compact_period_s = 1.0 / compact_rate_hz if compact_rate_hz > 0 else 0.0
+        self.state = "ok"
+        self.counters: dict[str, float] = {"summaries_sent": 0, "outbox_full": 0, "degraded_periods": 0}
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._next_seq = 0  # next record to send; 0 = from the oldest
         self._acked = 0
         self._last_progress = time.monotonic()
+        self._last_ack = time.monotonic()
+        self._pending_since: float | None = None
+        self._summarized = 0  # highest seq summarized in this degraded period
+        self._next_summary = 0.0
+        self._last_full_report = -1e9
+        self._refusals_tried_at = -1  # ack point at the last try to record refusals
         self._key = st.record_key(outbox.robot, outbox.source)
         self._thread = threading.Thread(target=self._run, name=f"outbox:{outbox.source}", daemon=True)
+        outbox.on_full.append(self._on_full)
 
     def start(self) -> OutboxSender:
         self.bus.subscribe(st.ack_key(self.outbox.robot, self.outbox.source), self._on_ack, Ack, st.ACK.qos)
@@ -168,6 +233,7 @@ class OutboxSender:
             return
         self.outbox.acknowledge(ack.epoch, ack.upto_seq)
         with self._lock:
+            self._last_ack = time.monotonic()
             if ack.upto_seq > self._acked:
                 self._acked = ack.upto_seq
                 self._last_progress = time.monotonic()
@@ -187,10 +253,87 @@ class OutboxSender:
         while not self._stop.is_set():
             self._wake.wait(timeout=0.1)
             self._wake.clear()
-            if time.monotonic() - self._last_progress > self.retransmit_s and self.outbox.count():
+            pending = self.outbox.count()
+            if time.monotonic() - self._last_progress > self.retransmit_s and pending:
                 self._go_back()
                 self._wake.clear()
+            self._update_state(pending)
+            if self.outbox.refused and self._acked != self._refusals_tried_at:
+                self._record_refusals()
             self._send_window()
+            if self.state == "degraded":
+                self._send_summaries()
+
+    def _update_state(self, pending: int) -> None:
+        now = time.monotonic()
+        if not pending:
+            self._pending_since = None
+        elif self._pending_since is None:
+            self._pending_since = now
+        with self._lock:
+            silent_s = now - max(self._last_ack, self._pending_since or now)
+        if self.state == "ok" and pending and silent_s > self.degraded_after_s:
+            self.state = "degraded"
+            self.counters["degraded_periods"] += 1
+            self._summarized = self._acked
+            log.warning("outbox %s: no acknowledgement for %.1f s, sending compact summaries",
+                        self.outbox.source, silent_s)  # fmt: skip
+        elif self.state == "degraded" and (silent_s < self.degraded_after_s or not pending):
+            self.state = "ok"
+            log.info("outbox %s: acknowledgements resumed, full records only", self.outbox.source)
+
+    def _send_summaries(self) -> None:
+        """Summaries of pending records not yet summarized in this period, paced."""
+        if time.monotonic() < self._next_summary:
+            return  # the loop wakes at least every 0.1 s
+        for env in self.outbox.pending(self._summarized + 1, 16):
+            self._summarized = env.header.seq
+            if env.stream not in compact.KINDS:
+                continue
+            record = schemas.message_type(env.type_name)()
+            record.ParseFromString(env.payload)
+            self._put_summary(compact.encode(env.stream, env.header.seq, record))
+            self._next_summary = time.monotonic() + self.compact_period_s
+            if self.compact_period_s:
+                return
+
+    def _put_summary(self, data: bytes) -> None:
+        self.bus.put_raw(compact.compact_key(self.outbox.robot, self.outbox.source), data, "compact",
+                         compact.COMPACT)  # fmt: skip
+        self.counters["summaries_sent"] += 1
+
+    def _record_refusals(self) -> None:
+        """Once acknowledgements made room: an alert record of the appends that were refused."""
+        self._refusals_tried_at = self._acked
+        refused = self.outbox.refused
+        text = f"{refused} record(s) refused: outbox {self.outbox.path} was full"
+        alert = Alert(severity=Severity.SEVERITY_ERROR, code="outbox.full", text=text,
+                      source=self.outbox.source)  # fmt: skip
+        alert.header.stamp_ns = self.bus.now_ns()
+        try:
+            self.outbox.append("alert", alert)
+        except OutboxFull:
+            self.outbox.refused -= 1  # this alert itself is not one of the producer's records
+            return
+        self.outbox.refused -= refused
+        self._wake.set()
+
+    def _on_full(self, text: str) -> None:
+        """Report a full outbox at once: as an Alert on the fault key and as a compact summary."""
+        self.counters["outbox_full"] += 1
+        if time.monotonic() - self._last_full_report < 1.0:
+            return
+        self._last_full_report = time.monotonic()
+        alert = Alert(severity=Severity.SEVERITY_ERROR, code="outbox.full", text=text,
+                      source=self.outbox.source)  # fmt: skip
+        alert.header.stamp_ns = self.bus.now_ns()
+        alert.header.robot = self.outbox.robot
+        try:
+            self.bus.put(fault_key(self.outbox.robot, self.outbox.source), alert, st.ACK.qos)
+            self._put_summary(compact.encode("alert", 0, alert))
+        except Exception:  # reporting must never hide the original error
+            log.exception("could not report the full outbox")
+        log.error("%s", text)
 
     def _send_window(self) -> None:
         with self._lock:
