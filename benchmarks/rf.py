@@ -21,6 +21,8 @@ import numpy as np
 from sextant.services.detector.lateration import RobustLaterator, ThesisLaterator
 from sextant.services.detector.objectmap import ObjectMap, ObjectMapConfig
 from sextant.services.detector.pathloss import PathLossModel
+from sextant.services.detector.walls import WallMap
+from sextant.world.geometry import SegmentKind, Segments
 
 MODEL = PathLossModel(-32.0, 2.5, 6.0)
 
@@ -34,6 +36,22 @@ def synthetic(count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
     d = np.linalg.norm(pos - np.array([105.0, 98.0, 1.0]), axis=1)
     rssi = MODEL.rssi_dbm(d) + rng.normal(0.0, 6.0, count)
     return pos, np.maximum(rssi, -79.0)
+
+
+def room_grid(side_m: float = 200.0, room_m: float = 10.0, door_m: float = 1.0) -> WallMap:
+    """A floor of square rooms, each wall with a door gap: the multi-wall model's worst case (every
+    path crosses walls, 840 segments on 200 x 200 m)."""
+    lines = []
+    for k in np.arange(0.0, side_m + 1e-9, room_m):
+        for s in np.arange(0.0, side_m - 1e-9, room_m):
+            lines += [(k, s + door_m, k, s + room_m), (s + door_m, k, s + room_m, k)]
+    arr = np.asarray(lines, float)
+    n = len(arr)
+    walls = Segments(
+        arr[:, :2], arr[:, 2:], np.full(n, 0.5), np.zeros(n, bool), np.ones(n, bool),
+        np.full(n, int(SegmentKind.WALL), np.int8), np.arange(n, dtype=np.int32),
+    )  # fmt: skip
+    return WallMap({0: walls})
 
 
 def _timed(fn, *args) -> tuple[float, float]:
@@ -55,11 +73,12 @@ def _percentiles(name: str, samples: list[tuple[float, float]]) -> dict[str, flo
     }
 
 
-def update_times(count: int, probes: int = 200) -> dict[str, float]:
+def update_times(count: int, probes: int = 200, walls: WallMap | None = None) -> dict[str, float]:
     """One update = what the detector does per measurement: the laterator's update and estimate, and
-    the object map's (batched) update; the thesis's baseline re-solves from scratch."""
+    the object map's (batched) update; the thesis's baseline re-solves from scratch. With ``walls``
+    the laterator counts the map's walls (multi-wall model)."""
     pos, rssi = synthetic(count, 1)
-    robust, thesis = RobustLaterator(MODEL), ThesisLaterator(MODEL, 0.1)
+    robust, thesis = RobustLaterator(MODEL, walls=walls), ThesisLaterator(MODEL, 0.1)
     objects = ObjectMap(MODEL, ObjectMapConfig())
     for p, r in zip(pos[:-probes], rssi[:-probes], strict=True):
         robust.add(p, 0, r)
@@ -81,6 +100,7 @@ def update_times(count: int, probes: int = 200) -> dict[str, float]:
         t_thesis.append(_timed(thesis_update, p, r))
     return {
         "measurements": count,
+        "map_walls": 0 if walls is None else sum(len(f) for f in walls.floors.values()),
         **_percentiles("sextant_update", t_robust),
         "sextant_chunks": robust.chunks.size,
         **_percentiles("thesis_solve", t_thesis),
@@ -116,7 +136,9 @@ def main() -> None:
     parser.add_argument("--big", action="store_true", help="also 1 x 1 km x 3 floors (slow)")
     args = parser.parse_args()
     load_before = os.getloadavg()
-    result = {"update": [update_times(n) for n in (4000, 16000)], "map": [map_memory(200.0, 1)]}
+    grid = room_grid()
+    updates = [update_times(n) for n in (4000, 16000)] + [update_times(16000, walls=grid)]
+    result = {"update": updates, "map": [map_memory(200.0, 1)]}
     result["conditions"] = {
         "load_average_before": load_before,
         "load_average_after": os.getloadavg(),
@@ -128,7 +150,8 @@ def main() -> None:
         result["map"].append(map_memory(1000.0, 3))
     for row in result["update"]:
         print(
-            f"{row['measurements']:>6} meas: sextant {row['sextant_update_ms_median']:.2f} ms "
+            f"{row['measurements']:>6} meas, {row['map_walls']:>4} map walls: "
+            f"sextant {row['sextant_update_ms_median']:.2f} ms "
             f"(p99 {row['sextant_update_ms_p99']:.2f}; CPU {row['sextant_update_cpu_ms_median']:.2f}, "
             f"p99 {row['sextant_update_cpu_ms_p99']:.2f}) | thesis {row['thesis_solve_ms_median']:.1f} ms "
             f"(CPU {row['thesis_solve_cpu_ms_median']:.1f})"

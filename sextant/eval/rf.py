@@ -8,10 +8,12 @@ three-floor plant of ``make_building(seed)``, 4 robots, 4 phones among access po
 Robots follow scripted routes (waypoints at walking pace, no kinematics); the simulated Wi-Fi card
 (``sim.wifi.WifiScanner``: walls, floors, reflections, shadowing, fading, 1 Hz) and, for ``sextant eval
 gas``, the SCD30 in the plume (``sim.co2``) measure along them. Poses are a **noisy-truth stand-in** for
-the estimator: truth plus a random-walk drift and white noise (labelled in ``conditions``). Each robot's
-``DetectorCore`` runs in lock-step (``bus.lockstep``); its Detection records go through a lossless
-relay (the outbox) to ``FleetFusion`` at the base, whose report (limited guesses) is scored. The thesis's
-linear least squares runs on the same measurements (all robots pooled, as the thesis's base did).
+the estimator: truth plus a random-walk drift and white noise (labelled in ``conditions``). The detectors
+are given the map (``Scene.map_walls``: the venue's given map in ``urban``, the scene's walls with CAD
+error elsewhere), never the world. Each robot's ``DetectorCore`` runs in lock-step (``bus.lockstep``);
+its Detection records go through a lossless relay (the outbox) to ``FleetFusion`` at the base, whose
+report (limited guesses) is scored. The thesis's linear least squares runs on the same measurements (all
+robots pooled, as the thesis's base did).
 
 KPIs per phone (seed §3.3, Table 3): smallest error E, mean error and RMSE over the estimate's history
 (sampled every ``SAMPLE_S``), data amount C (Algorithm 1: measurements until the error is within 5 m),
@@ -46,6 +48,7 @@ from sextant.services.bus.core import Output
 from sextant.services.bus.lockstep import LockstepRunner
 from sextant.services.detector.core import DetectorConfig, DetectorCore, detection_of
 from sextant.services.detector.lateration import ThesisLaterator
+from sextant.services.detector.walls import WallMap
 from sextant.world.geometry import SegmentKind, Segments
 
 log = logging.getLogger(__name__)
@@ -99,6 +102,8 @@ class Scene:
     routes: dict[str, list[Waypoint]] = field(default_factory=dict)
     gas: list[dict[str, Any]] = field(default_factory=list)
     phone_guesses: int = 4
+    map_walls: dict[int, Segments] = field(default_factory=dict)
+    """The walls of the map the robots are given (never the world's), for the multi-wall model."""
 
 
 # ------------------------------------------------------------------------------ scenarios
@@ -248,6 +253,7 @@ def scene_urban(seed: int, config: BuildingConfig | None = None) -> Scene:
     venue = make_building(config, seed)
     ox, oy = (config or BuildingConfig()).origin_m
     walls = {f.index: f.world.laser_segments(include_invisible=True) for f in venue.floors}
+    given = {f.index: f.given.laser_segments(include_invisible=True) for f in venue.floors}
 
     def tx(d: dict[str, Any]) -> Transmitter:
         keys = ("bssid", "ssid", "x_m", "y_m", "z_m", "floor", "rssi_at_1m_dbm", "channel", "frequency_mhz")
@@ -263,7 +269,26 @@ def scene_urban(seed: int, config: BuildingConfig | None = None) -> Scene:
         routes,
         venue.truth["gas_sources"],
         4,
+        given,
     )
+
+
+CAD_SIGMA_M = 0.015  # the small scenes' map: the world's walls with CAD error (EVALUATION.md rule 2)
+MAP_CONDITIONS = (
+    "detector uses the map's walls (multi-wall path loss, search bounded to the mapped area); "
+    f"small scenes: world walls with {CAD_SIGMA_M * 100:.1f} cm CAD error per wall end, "
+    "doors not on the map; "
+    "urban: the venue's given map (make_building), never the world"
+)
+
+
+def drawn_map(walls: dict[int, Segments], rng: np.random.Generator) -> dict[int, Segments]:
+    """The map of a small scene: every wall end moved by the CAD error."""
+
+    def moved(p: np.ndarray) -> np.ndarray:
+        return p + rng.normal(0.0, CAD_SIGMA_M, p.shape)
+
+    return {f: dataclasses.replace(s, p1=moved(s.p1), p2=moved(s.p2)) for f, s in walls.items()}
 
 
 def make_scene(name: str, seed: int) -> Scene:
@@ -276,7 +301,9 @@ def make_scene(name: str, seed: int) -> Scene:
         "room": scene_room,
         "hallway": scene_hallway,
     }
-    return makers[name](rng)
+    scene = makers[name](rng)
+    scene.map_walls = drawn_map(scene.walls, np.random.default_rng([seed, 13]))
+    return scene
 
 
 # ------------------------------------------------------------------------------ driving
@@ -465,12 +492,14 @@ def run_once(
     drive_cfg: DriveConfig,
     detector: DetectorConfig,
     wifi: WifiConfig,
+    use_walls: bool = True,
 ) -> RunResult:
     wall0 = time.perf_counter()
     scene = make_scene(name, seed)
     rng = np.random.default_rng([seed, 3])
     trajectories = {r: drive(route, scene, drive_cfg, noise, rng) for r, route in scene.routes.items()}
-    cores = {r: DetectorCore(r, dataclasses.replace(detector)) for r in trajectories}
+    walls = WallMap(scene.map_walls) if use_walls else None
+    cores = {r: DetectorCore(r, dataclasses.replace(detector), walls) for r in trajectories}
     fusion = FleetFusion(FusionConfig(phone_guesses=scene.phone_guesses))
     runner = LockstepRunner([*cores.values(), RecordRelay(), fusion])
     baseline = Baseline(detector)
@@ -743,6 +772,7 @@ def run(args: argparse.Namespace) -> int:
     out["conditions"] = conditions(
         seeds, time.perf_counter() - wall0, pose_noise=noise, drive=drive_cfg, detector=detector, wifi=wifi
     )
+    out["conditions"]["map"] = MAP_CONDITIONS
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(out, indent=2, default=float))
     print_table(out)

@@ -13,6 +13,7 @@ import logging
 import math
 import re
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from google.protobuf.message import Message
@@ -24,6 +25,9 @@ from sextant.services.detector.gas import GasConfig, GasDetection, GasDetector, 
 from sextant.services.detector.lateration import Estimate, LaterationConfig, RobustLaterator
 from sextant.services.detector.objectmap import ObjectMap, ObjectMapConfig
 from sextant.services.detector.pathloss import PathLossModel, calibrate
+from sextant.services.detector.walls import WallMap
+from sextant.world.geometry import Segments
+from sextant.world.map import read_dxf
 
 log = logging.getLogger(__name__)
 NS_PER_S = 1_000_000_000
@@ -60,12 +64,19 @@ class DetectorConfig:
     max_report_sigma_m: float = 15.0
     """An estimate vaguer than this (horizontal 1-sigma) is not reported: it would only mislead the base."""
     object_map: bool = True
-    gas_threshold_ppm: float = 1800.0
-    """The thesis's runs. On seeds < 1000 weak decoy releases read 2000-2130 ppm at a look into their
-    room and real sources from 1860 ppm: no threshold separates them there."""
+    gas_threshold_ppm: float = 1000.0
+    """On the plain sliding average of ``gas_window`` readings. The thesis's 1800 ppm applied to the
+    lag-inverted value finds fewer sources and takes weak decoys (seeds 100-109, 200-208: 22 of 57
+    sources, 2 false) than 1000 ppm on the average (28 of 57, none false): inverting the 20 s lag
+    from a five-sample slope amplifies the noise of a short look into a room."""
+    gas_deconvolve: bool = False
+    """Invert the SCD30's lag before the threshold (``GasConfig.deconvolve``)."""
     gas_lag_s: float = 20.0
     gas_window: int = 5
     gas_separation_m: float = 5.0
+    maps: dict[str, str] = field(default_factory=dict)
+    """Floor index -> the robot's DXF map of that floor (``maps = { "0" = "map.dxf" }``): its walls
+    feed the multi-wall path-loss model. Empty: distance alone."""
 
     def validate(self) -> None:
         for name in ("ssid_pattern", "bssid_pattern"):
@@ -83,12 +94,29 @@ class DetectorConfig:
         self.gas()
         for t in self.known_transmitters:
             KnownTransmitter(**t)
+        for floor in self.maps:
+            try:
+                int(floor)
+            except ValueError:
+                raise ValueError(f"maps: key {floor!r} is not a floor index (an integer)") from None
+
+    def wall_map(self) -> WallMap | None:
+        """The walls of ``maps`` (read with the default layer names), or ``None`` without maps."""
+        if not self.maps:
+            return None
+        return WallMap({int(f): load_walls(path, f) for f, path in self.maps.items()})
 
     def model(self) -> PathLossModel:
         return PathLossModel(self.rssi_at_1m_dbm, self.path_loss_exponent, self.sigma_db)
 
     def gas(self) -> GasConfig:
-        return GasConfig(self.gas_threshold_ppm, self.gas_window, self.gas_lag_s, self.gas_separation_m)
+        return GasConfig(
+            self.gas_threshold_ppm,
+            self.gas_window,
+            self.gas_lag_s,
+            self.gas_separation_m,
+            deconvolve=self.gas_deconvolve,
+        )
 
 
 @dataclass
@@ -99,6 +127,13 @@ class Track:
     objects: ObjectMap | None
     last_sent_ns: int = -(2**62)
     last_sent_m: np.ndarray | None = None
+
+
+def load_walls(path: str, floor: str) -> Segments:
+    """One floor's DXF as segments for radio attenuation (doors and glass kept, marked invisible)."""
+    if not Path(path).is_file():
+        raise ValueError(f"maps: floor {floor}: no such file {path}")
+    return read_dxf(path).laser_segments(include_invisible=True)
 
 
 def confidence_within(covariance_m2: np.ndarray, radius_m: float = SCORING_RADIUS_M) -> float:
@@ -139,8 +174,12 @@ def gas_detection_of(robot: str, stamp_ns: int, g: GasDetection) -> Detection:
 class DetectorCore:
     """See the module docstring."""
 
-    def __init__(self, robot: str, config: DetectorConfig | None = None) -> None:
+    def __init__(
+        self, robot: str, config: DetectorConfig | None = None, walls: WallMap | None = None
+    ) -> None:
         self.robot = robot
+        self.walls = walls
+        """The robot's map walls (multi-wall path loss); ``None`` for distance alone."""
         self.config = config or DetectorConfig()
         self.config.validate()
         self.model = self.config.model()
@@ -217,7 +256,7 @@ class DetectorCore:
 
     def _new_track(self, bssid: str, ssid: str) -> Track:
         objects = ObjectMap(self.model, ObjectMapConfig()) if self.config.object_map else None
-        track = Track(bssid, ssid, RobustLaterator(self.model, LaterationConfig()), objects)
+        track = Track(bssid, ssid, RobustLaterator(self.model, LaterationConfig(), self.walls), objects)
         self.tracks[bssid] = track
         log.info("new track %s (%s)", bssid, ssid)
         return track

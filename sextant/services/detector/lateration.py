@@ -22,13 +22,16 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from sextant.services.detector.pathloss import PathLossModel
+from sextant.services.detector.walls import WallMap
 
 LN10 = math.log(10.0)
 SOFT_DISTANCE_M = 0.3  # d = sqrt(|p - q|² + SOFT²): no singularity on top of a measurement
-N_PARAMS = 5  # x, y, z, n, o (RSSI offset from the model's a: walls in the way, transmit power)
+N_PARAMS = 6  # x, y, z, n, o (RSSI offset from the model's a: transmit power, a shut door), w (dB/wall)
 MAX_STEP_M = 3.0  # a windowed Newton step moves the position at most this far
 EXPONENT_RANGE = (1.5, 6.0)
 OFFSET_MAX_DB = 3.0  # reflections and a louder handset than ``a`` add a little; walls take a lot
+WALL_LOSS_RANGE_DB = (0.0, 20.0)
+CROSSING_REUSE_M = 0.25  # a chunk's wall count is recounted once the estimate moved this far
 RESEED_MARGIN = 2.0  # Huber cost units a multi-start must win by to replace the current solution
 
 
@@ -45,6 +48,9 @@ class LaterationConfig:
     """Fit an RSSI offset to ``a``: walls between every receiver and a phone in a closed room attenuate
     all of its measurements alike, which a fixed ``a`` mistakes for distance."""
     offset_prior_sigma_db: float = 8.0
+    wall_loss_prior_db: float = 6.0
+    """Loss per map wall crossed (multi-wall model), estimated from the data about this prior."""
+    wall_loss_prior_sigma_db: float = 3.0
     line_spread_m: float = 0.8
     """Receiver positions whose spread across their main axis is below this are on a line."""
     min_extent_m: float = 1.0
@@ -61,7 +67,8 @@ class LaterationConfig:
     def validate(self) -> None:
         if self.chunk_m <= 0.0 or self.huber_k <= 0.0:
             raise ValueError("chunk_m and huber_k must be positive")
-        if min(self.exponent_prior_sigma, self.height_prior_sigma_m, self.offset_prior_sigma_db) <= 0.0:
+        sigmas = (self.exponent_prior_sigma, self.height_prior_sigma_m, self.offset_prior_sigma_db)
+        if min(*sigmas, self.wall_loss_prior_sigma_db) <= 0.0:
             raise ValueError("prior sigmas must be positive")
         if self.iterations_per_update < 1 or self.reseed_every < 1:
             raise ValueError("iterations_per_update and reseed_every must be >= 1")
@@ -204,6 +211,23 @@ class Problem:
     fit_exponent: bool
     sigma_o_db: float = 8.0
     fit_offset: bool = False
+    walls: WallMap | None = None
+    floor: np.ndarray | None = None  # (N,) floor of each chunk, for the wall counts
+    w0_db: float = 6.0
+    sigma_w_db: float = 3.0
+    _memo: dict[tuple[float, float], np.ndarray] = field(default_factory=dict, compare=False, repr=False)
+
+    def crossings(self, theta: np.ndarray) -> np.ndarray:
+        """Map walls between the candidate position and each chunk (zeros without a map); residuals
+        and Jacobian at one point share the count."""
+        if self.walls is None or self.floor is None:
+            return np.zeros(self.q.shape[0])
+        key = (float(theta[0]), float(theta[1]))
+        if key not in self._memo:
+            if len(self._memo) > 16:
+                self._memo.clear()
+            self._memo[key] = self.walls.crossings(theta[:2], self.q[:, :2], self.floor)
+        return self._memo[key]
 
 
 def residuals(theta: np.ndarray, p: Problem) -> np.ndarray:
@@ -212,19 +236,21 @@ def residuals(theta: np.ndarray, p: Problem) -> np.ndarray:
     d2 = np.einsum("ij,ij->i", delta, delta) + SOFT_DISTANCE_M**2
     n = theta[3] if p.fit_exponent else p.n0
     predicted = p.a_dbm + (theta[4] if p.fit_offset else 0.0) - 5.0 * n * np.log10(d2)
+    predicted = predicted - theta[5] * p.crossings(theta)
     return np.concatenate([
         (p.rssi - predicted) * p.scale,
-        [(theta[3] - p.n0) / p.sigma_n, (theta[2] - p.z0_m) / p.sigma_z_m, theta[4] / p.sigma_o_db],
+        [(theta[3] - p.n0) / p.sigma_n, (theta[2] - p.z0_m) / p.sigma_z_m, theta[4] / p.sigma_o_db,
+         (theta[5] - p.w0_db) / p.sigma_w_db],
     ])  # fmt: skip
 
 
 def jacobian(theta: np.ndarray, p: Problem) -> np.ndarray:
-    """d residuals / d (x, y, z, n, o), analytic."""
+    """d residuals / d (x, y, z, n, o, w), analytic (wall counts are piecewise constant in x, y)."""
     delta = theta[:3][None, :] - p.q
     d2 = np.einsum("ij,ij->i", delta, delta) + SOFT_DISTANCE_M**2
     n = theta[3] if p.fit_exponent else p.n0
     m = p.q.shape[0]
-    jac = np.zeros((m + 3, N_PARAMS))
+    jac = np.zeros((m + 4, N_PARAMS))
     jac[:m, :3] = (p.scale * (10.0 * n / LN10) / d2)[:, None] * delta
     if p.fit_exponent:
         jac[:m, 3] = p.scale * 5.0 * np.log10(d2)
@@ -233,17 +259,26 @@ def jacobian(theta: np.ndarray, p: Problem) -> np.ndarray:
     jac[m, 3] = 1.0 / p.sigma_n
     jac[m + 1, 2] = 1.0 / p.sigma_z_m
     jac[m + 2, 4] = 1.0 / p.sigma_o_db
+    jac[:m, 5] = p.scale * p.crossings(theta)
+    jac[m + 3, 5] = 1.0 / p.sigma_w_db
     return jac
 
 
-def project(theta: np.ndarray) -> np.ndarray:
+def project(theta: np.ndarray, walls: WallMap | None = None) -> np.ndarray:
     """Keep θ physical: walls and bodies attenuate, so the RSSI offset may be large only downwards, and
     the exponent stays within the seed's Table 4 (indoor line of sight 1.6 .. through floors 6); a
-    flatter "exponent" is a distant source faking a near one with the offset."""
+    flatter "exponent" is a distant source faking a near one with the offset. With a map, the position
+    stays inside the mapped area."""
+    if walls is not None and walls.bounds_m is not None:
+        xy = walls.clamp(theta[:2])
+        if not np.array_equal(xy, theta[:2]):
+            theta = theta.copy()
+            theta[:2] = xy
     n = min(max(theta[3], EXPONENT_RANGE[0]), EXPONENT_RANGE[1])
-    if theta[4] > OFFSET_MAX_DB or n != theta[3]:
+    w = min(max(theta[5], WALL_LOSS_RANGE_DB[0]), WALL_LOSS_RANGE_DB[1])
+    if theta[4] > OFFSET_MAX_DB or n != theta[3] or w != theta[5]:
         theta = theta.copy()
-        theta[3], theta[4] = n, min(theta[4], OFFSET_MAX_DB)
+        theta[3], theta[4], theta[5] = n, min(theta[4], OFFSET_MAX_DB), w
     return theta
 
 
@@ -257,7 +292,7 @@ def gauss_newton(theta: np.ndarray, p: Problem, k: float, iterations: int) -> tu
         h = jac.T @ (jac * w[:, None]) + 1e-9 * np.eye(N_PARAMS)
         step = np.linalg.solve(h, -(jac.T @ (w * f)))
         for _ in range(6):
-            trial = project(theta + step)
+            trial = project(theta + step, p.walls)
             f_trial = residuals(trial, p)
             c_trial = huber_cost(f_trial, k)
             if c_trial <= cost:
@@ -349,9 +384,14 @@ class LinearisedTerms:
 class RobustLaterator:
     """Incremental robust multilateration of one transmitter (see the module docstring)."""
 
-    def __init__(self, model: PathLossModel, config: LaterationConfig | None = None) -> None:
+    def __init__(
+        self, model: PathLossModel, config: LaterationConfig | None = None, walls: WallMap | None = None
+    ) -> None:
         self.model = model
         self.config = config or LaterationConfig()
+        self.walls = walls
+        self._crossed = np.zeros(256)
+        self._crossed_at = np.full((256, 2), np.inf)
         self.chunks = ChunkStore(self.config.chunk_m)
         self.measurements = 0
         self.terms = LinearisedTerms()
@@ -369,6 +409,8 @@ class RobustLaterator:
     def add(self, position_m: np.ndarray, floor: int, rssi_dbm: float) -> None:
         """Take one measurement and update the estimate (see :class:`LinearisedTerms`)."""
         i = self.chunks.add(np.asarray(position_m, float), floor, float(rssi_dbm), 0.0)
+        if i < len(self._crossed_at):
+            self._crossed_at[i] = np.inf
         self.measurements += 1
         self._since_reseed += 1
         self.terms.ensure(self.chunks.size)
@@ -424,26 +466,50 @@ class RobustLaterator:
         delta = theta[:3][None, :] - q
         d2 = np.einsum("ij,ij->i", delta, delta) + SOFT_DISTANCE_M**2
         offset = theta[4] if self.config.estimate_offset else 0.0
-        f = (rssi - (self.model.rssi_at_1m_dbm + offset - 5.0 * n * np.log10(d2))) * scale
+        crossed = self._crossings(theta, q, idx)
+        predicted = self.model.rssi_at_1m_dbm + offset - 5.0 * n * np.log10(d2) - theta[5] * crossed
+        f = (rssi - predicted) * scale
         jac = np.zeros((idx.size, N_PARAMS))
         jac[:, :3] = (scale * (10.0 * n / LN10) / d2)[:, None] * delta
         if self.config.estimate_exponent:
             jac[:, 3] = scale * 5.0 * np.log10(d2)
         if self.config.estimate_offset:
             jac[:, 4] = -scale
+        jac[:, 5] = scale * crossed
         w = huber_weights(f, self.config.huber_k)
         h = w[:, None, None] * jac[:, :, None] * jac[:, None, :]
         b = (w * f)[:, None] * jac - np.einsum("nij,j->ni", h, theta)
         self.terms.replace(idx, h, b, w * f * f)
         self.terms.moment_w[idx], self.terms.moment_q[idx] = scale, q
 
+    def _crossings(self, theta: np.ndarray, q: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """Wall counts of the chunks ``idx`` from θ, recounted only where θ moved (the cost of a
+        window's relinearisation stays that of the Gauss-Newton terms once the estimate settles)."""
+        if self.walls is None:
+            return np.zeros(idx.size)
+        if self._crossed.size < self.chunks.size:
+            grow = max(2 * self._crossed.size, self.chunks.size)
+            self._crossed = np.resize(self._crossed, grow)
+            fresh = np.full((grow - len(self._crossed_at), 2), np.inf)
+            self._crossed_at = np.vstack([self._crossed_at, fresh])
+        moved = np.linalg.norm(self._crossed_at[idx] - theta[:2], axis=1) > CROSSING_REUSE_M
+        stale = idx[moved]
+        if stale.size:
+            self._crossed[stale] = self.walls.crossings(theta[:2], q[moved, :2], self.chunks.floor[stale])
+            self._crossed_at[stale] = theta[:2]
+        return self._crossed[idx]
+
     def _prior_terms(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Information, gradient and residuals of the exponent, height and offset priors at θ."""
+        """Information, gradient and residuals of the exponent, height, offset and wall priors at θ."""
         assert self._theta is not None
         p, th = self._prior_problem(), self._theta
-        info = np.diag([0.0, 0.0, 1.0 / p.sigma_z_m**2, 1.0 / p.sigma_n**2, 1.0 / p.sigma_o_db**2])
-        r = np.array([(th[3] - p.n0) / p.sigma_n, (th[2] - p.z0_m) / p.sigma_z_m, th[4] / p.sigma_o_db])
-        grad = np.array([0.0, 0.0, r[1] / p.sigma_z_m, r[0] / p.sigma_n, r[2] / p.sigma_o_db])
+        sig = np.array([p.sigma_z_m, p.sigma_n, p.sigma_o_db, p.sigma_w_db])
+        info = np.diag(np.r_[0.0, 0.0, 1.0 / sig**2])
+        r = np.array([
+            (th[3] - p.n0) / p.sigma_n, (th[2] - p.z0_m) / p.sigma_z_m, th[4] / p.sigma_o_db,
+            (th[5] - p.w0_db) / p.sigma_w_db,
+        ])  # fmt: skip
+        grad = np.r_[0.0, 0.0, r[[1, 0, 2, 3]] / sig]
         return info, grad, r
 
     def _prior_problem(self) -> Problem:
@@ -455,6 +521,7 @@ class RobustLaterator:
             *empty, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
             z0, self.config.height_prior_sigma_m, self.config.estimate_exponent,
             self.config.offset_prior_sigma_db, self.config.estimate_offset,
+            None, None, self.config.wall_loss_prior_db, self.config.wall_loss_prior_sigma_db,
         )  # fmt: skip
 
     def _newton_step(self) -> np.ndarray:
@@ -466,7 +533,8 @@ class RobustLaterator:
         step[:3] *= min(1.0, MAX_STEP_M / max(float(np.linalg.norm(step[:3])), 1e-12))
         step[3] = float(np.clip(step[3], -0.2, 0.2))
         step[4] = float(np.clip(step[4], -3.0, 3.0))
-        return project(self._theta + step)
+        step[5] = float(np.clip(step[5], -3.0, 3.0))
+        return project(self._theta + step, self.walls)
 
     # -- the multi-start, spread over updates ------------------------------------------------------
 
@@ -508,11 +576,14 @@ class RobustLaterator:
 
     def problem(self, idx: np.ndarray | None = None) -> Problem:
         """The chunked data (all, or the chunks ``idx``) and priors, for a solve from scratch."""
-        q, rssi, scale = self._chunk_data(np.arange(self.chunks.size) if idx is None else idx)
+        idx = np.arange(self.chunks.size) if idx is None else idx
+        q, rssi, scale = self._chunk_data(idx)
         return Problem(
             q, rssi, scale, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
             float(np.average(q[:, 2], weights=scale)), self.config.height_prior_sigma_m,
             self.config.estimate_exponent, self.config.offset_prior_sigma_db, self.config.estimate_offset,
+            self.walls, self.chunks.floor[idx], self.config.wall_loss_prior_db,
+            self.config.wall_loss_prior_sigma_db,
         )  # fmt: skip
 
     def seeds(self, problem: Problem) -> list[np.ndarray]:
@@ -521,9 +592,13 @@ class RobustLaterator:
         _centre, axis, _, _ = line_geometry(problem.q, problem.scale)
         across = np.array([-axis[1], axis[0], 0.0])
         out = [] if self._theta is None else [self._theta.copy()]
-        for offset in (2.0, -2.0, 6.0, -6.0):
-            p = strongest + offset * across
-            out.append(np.array([p[0], p[1], problem.z0_m, problem.n0, 0.0]))
+        # A route around the phone (a circle, a room) has it near the centroid of the strong chunks.
+        top = problem.rssi >= np.quantile(problem.rssi, 0.75)
+        starts = [strongest + offset * across for offset in (2.0, -2.0, 6.0, -6.0)]
+        starts.append(np.average(problem.q[top], axis=0, weights=problem.scale[top]))
+        for p in starts:
+            theta = np.array([p[0], p[1], problem.z0_m, problem.n0, 0.0, problem.w0_db])
+            out.append(project(theta, self.walls))
         return out
 
     def _best_seed(self, problem: Problem, iterations: int) -> tuple[np.ndarray, float]:
@@ -559,7 +634,7 @@ class RobustLaterator:
     def _covariance(self) -> np.ndarray:
         info_prior, _, r = self._prior_terms()
         info = self.terms.h_sum + info_prior
-        dof = max(self.chunks.size + 3 - N_PARAMS, 1)
+        dof = max(self.chunks.size + 4 - N_PARAMS, 1)
         scale = max(1.0, (self.terms.wf2_sum + float(r @ r)) / dof)
         return np.linalg.pinv(info) * scale
 

@@ -7,4 +7,5 @@ from sextant.services.detector.core import DetectorConfig, DetectorCore
 
 
 def run(ctx: ServiceContext) -> None:
-    run_core(ctx, DetectorCore(ctx.robot, ctx.table(DetectorConfig)))
+    config = ctx.table(DetectorConfig)
+    run_core(ctx, DetectorCore(ctx.robot, config, config.wall_map()))
