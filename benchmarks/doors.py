@@ -18,7 +18,7 @@ import numpy as np
 
 from sextant.drivers.sim.laser import LaserConfig, Lms291
 from sextant.drivers.sim.venues.campus import make_campus
-from sextant.services.estimator.outdoor_features import DoorDetector, WallOrientation
+from sextant.services.estimator.outdoor_features import DoorConfig, DoorDetector, WallOrientation
 
 
 def campus_scans(count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -47,13 +47,17 @@ def campus_scans(count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
 
 
 def rate(
-    fn: Callable[[np.ndarray, np.ndarray], object], scans: list[tuple[np.ndarray, np.ndarray]], repeat: int
+    fn: Callable[[np.ndarray, np.ndarray], object],
+    scans: list[tuple[np.ndarray, np.ndarray]],
+    repeat: int,
+    clock: Callable[[], float] = time.perf_counter,
 ) -> float:
-    t0 = time.perf_counter()
+    """Scans per second of ``clock``: wall time, or this process's CPU time (one core, whatever the load)."""
+    t0 = clock()
     for _ in range(repeat):
         for ranges, angles in scans:
             fn(ranges, angles)
-    return repeat * len(scans) / (time.perf_counter() - t0)
+    return repeat * len(scans) / (clock() - t0)
 
 
 def main() -> None:
@@ -68,12 +72,17 @@ def main() -> None:
         "scans": len(scans),
         "beams_per_scan": len(scans[0][0]),
         "door_scans_per_s": rate(DoorDetector().detect, scans, args.repeat),
+        "door_scans_per_cpu_s": rate(DoorDetector().detect, scans, args.repeat, time.process_time),
+        "door_scans_per_s_without_line_refinement": rate(
+            DoorDetector(DoorConfig(refine_lines=False)).detect, scans, args.repeat
+        ),
         "wall_histogram_scans_per_s": rate(WallOrientation().scan_orientation_rad, scans, args.repeat),
         "target_door_scans_per_s": 500,
     }
-    print(f"{'what':28s} {'scans/s':>10s}")  # a benchmark prints its table
-    for key in ("door_scans_per_s", "wall_histogram_scans_per_s"):
-        print(f"{key:28s} {out[key]:10.0f}")
+    print(f"{'what':42s} {'scans/s':>10s}")  # a benchmark prints its table
+    keys = ("door_scans_per_s", "door_scans_per_cpu_s", "door_scans_per_s_without_line_refinement")
+    for key in (*keys, "wall_histogram_scans_per_s"):
+        print(f"{key:42s} {out[key]:10.0f}")
     if args.json:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         args.json.write_text(json.dumps(out, indent=2))

@@ -2,8 +2,11 @@
 
 For each seed a campus is generated (``make_campus``); the Ackermann robot starts in the doorway of the
 track's first door (the estimator is told that pose with 5 cm / 1 degree error, as a real start from a
-door is never exact), follows the virtual track with a pure-pursuit controller that steers on the
-ESTIMATE, and stops when the estimate says it has reached the target door. The estimator gets only the
+door is never exact) and is driven by the transport mission's core (``services/mission/transport.py``,
+pure pursuit on the ESTIMATE, stopping when the estimate says it has reached the target door or when
+the position sigma exceeds the mission's bound, as ``sextant run transport`` does). Scans reach the
+estimator as the service gets them: queued, then used at the next odometry, motion-compensated
+with the odometry trail. The estimator gets only the
 given map (``make_campus``'s ``given``: CAD error, missing and extra objects), odometry, the gyro and
 scans. Slip: sand 30 %, mud 40 %, gravel 8 % on one front wheel at a time; bumps 4 cm high across the
 road where the campus has them. These are labelled in the JSON's ``conditions``.
@@ -14,6 +17,14 @@ travelled until the error first exceeds 10, 30, 50 and 100 cm; the door-entry ra
 within ``(door width - robot width) / 2`` of the door centre along the door line; a run stopped by the
 uncertainty bound is a failed entry with its reason). Side by side, on the same data: the Kalman-only
 fusion and gyrodometry without the laser (the seed's Figure 4), plotted to ``OUT.png``.
+
+Doors (the seed's "detected in 98 % of the scans where a door is visible"): per scan and true door,
+the door is *visible* if, on the TRUE world, its centre is 1-30 m from the laser and in its field of
+view, at least 4 beams pass through the opening and at least 3 fall on 0.6 m of wall on each side,
+and no object blocks the lines of sight to the opening and to that wall (``DoorVisibility``); it is
+*detected* if a sighting lies within 0.5 m of its centre. Views that are in view and unoccluded but
+not resolved by the beams are reported beside it, by range band. A sighting more than 1 m from every
+true door is a false door (reported per scan, and how many of them were associated with a map door).
 """
 
 from __future__ import annotations
@@ -35,14 +46,22 @@ from sextant.drivers.sim.inertial import FibreOpticGyro, FogConfig
 from sextant.drivers.sim.kinematics import Ackermann, AckermannConfig, Bump, SlipZone, Terrain
 from sextant.drivers.sim.laser import LaserConfig, Lms291
 from sextant.drivers.sim.venues.campus import make_campus
-from sextant.schemas import LaserScan, VelocityCommand
-from sextant.services.estimator.outdoor import OutdoorConfig, OutdoorEstimator, OutdoorMap, ScanResult
+from sextant.schemas import LaserScan, PoseEstimate, VelocityCommand
+from sextant.services.estimator.outdoor import (
+    OutdoorConfig,
+    OutdoorEstimator,
+    OutdoorMap,
+    ScanResult,
+    beam_stamps_ns,
+)
+from sextant.services.estimator.outdoor_features import DoorConfig
 from sextant.services.estimator.outdoor_odometry import (
     DeadReckoning,
     Gyrodometry,
     IncrementBuilder,
     KalmanOdometry,
 )
+from sextant.services.mission.transport import Phase, TransportConfig, TransportCore
 from sextant.world.geometry import Pose2, wrap_angle
 from sextant.world.map import Track, WorldMap
 
@@ -56,6 +75,7 @@ SCAN_EVERY = 20  # 5 Hz, the seed's processing rate
 CRUISE_MPS = 1.0
 APPROACH_MPS = 0.3
 LOOKAHEAD_M = 2.0
+APPROACH_ZONE_M = 3.0
 ROBOT_WIDTH_M = 0.8
 SLIP = {"sand": 0.3, "mud": 0.4, "gravel": 0.08}
 BUMP_HEIGHT_M = 0.04
@@ -73,8 +93,11 @@ class RunResult:
     entered: bool = False
     reason: str = ""
     exceed_m: dict[str, float] = field(default_factory=dict)
-    door_scans: int = 0
-    door_detected: int = 0
+    scans: int = 0
+    door_views: dict[int, list[int]] = field(default_factory=dict)  # range band: [visible, detected]
+    door_views_unresolved: dict[int, list[int]] = field(default_factory=dict)  # all in view, resolved or not
+    false_sightings: int = 0
+    false_used: int = 0
     profile: list[tuple[float, float, float, float]] = field(default_factory=list)  # path, full, gd, kf
 
 
@@ -93,40 +116,16 @@ def terrain_of(world: WorldMap) -> Terrain:
     return Terrain(slip_zones=zones, bumps=bumps)
 
 
-class Follower:
-    """Pure pursuit along the track's polyline, on the estimated pose."""
-
-    def __init__(self, track: Track) -> None:
-        self.points = np.asarray(track.points_m, float)
-        seg = np.diff(self.points, axis=0)
-        self.cum = np.concatenate([[0.0], np.cumsum(np.hypot(*seg.T))])
-        self.length_m = float(self.cum[-1])
-
-    def progress_m(self, xy: np.ndarray) -> float:
-        best, best_d = 0.0, math.inf
-        for i in range(len(self.points) - 1):
-            a, b = self.points[i], self.points[i + 1]
-            d = b - a
-            t = float(np.clip((xy - a) @ d / (d @ d), 0.0, 1.0 if i < len(self.points) - 2 else 2.0))
-            dist = float(np.hypot(*(a + t * d - xy)))
-            if dist < best_d:
-                best, best_d = self.cum[i] + t * math.sqrt(d @ d), dist
-        return best
-
-    def point_at(self, s_m: float) -> np.ndarray:
-        if s_m >= self.length_m:
-            d = self.points[-1] - self.points[-2]
-            return self.points[-1] + d / np.hypot(*d) * (s_m - self.length_m)
-        i = int(np.searchsorted(self.cum, s_m, side="right") - 1)
-        t = (s_m - self.cum[i]) / (self.cum[i + 1] - self.cum[i])
-        return self.points[i] + t * (self.points[i + 1] - self.points[i])
-
-    def command(self, pose: np.ndarray) -> VelocityCommand:
-        s = self.progress_m(pose[:2])
-        goal = self.point_at(s + LOOKAHEAD_M)
-        alpha = float(wrap_angle(math.atan2(goal[1] - pose[1], goal[0] - pose[0]) - pose[2]))
-        speed = APPROACH_MPS if self.length_m - s < 3.0 else CRUISE_MPS
-        return VelocityCommand(linear_mps=speed, angular_radps=speed * 2.0 * math.sin(alpha) / LOOKAHEAD_M)
+def _mission_config(track: Track) -> TransportConfig:
+    """The transport mission as the service runs it (its default bound on the position sigma)."""
+    return TransportConfig(
+        map_path="<given map>",
+        track=track.name,
+        cruise_mps=CRUISE_MPS,
+        door_mps=APPROACH_MPS,
+        door_zone_m=APPROACH_ZONE_M,
+        lookahead_m=LOOKAHEAD_M,
+    )
 
 
 def _track(world: WorldMap, length_m: float) -> Track:
@@ -157,7 +156,8 @@ def run_once(seed: int, track_m: float, config: OutdoorConfig | None = None) -> 
     est = OutdoorEstimator(OutdoorMap(given), config)
     est.start(guess)
     baselines = {"gd": DeadReckoning(Gyrodometry(), guess), "kf": DeadReckoning(KalmanOdometry(), guess)}
-    return _drive(seed, track, drive, gyro, laser, est, baselines, world)
+    mission = TransportCore.from_map("r1", given, _mission_config(track), f"campus seed {seed}")
+    return _drive(seed, track, drive, gyro, laser, est, baselines, world, mission)
 
 
 def _drive(
@@ -169,11 +169,13 @@ def _drive(
     est: OutdoorEstimator,
     baselines: dict[str, DeadReckoning],
     world: WorldMap,
+    mission: TransportCore,
 ) -> RunResult:
-    follower = Follower(track)
+    visibility = DoorVisibility(world, est.config.mount_x_m)
     result = RunResult(seed, track.length_m)
     builder = IncrementBuilder()
-    cmd = follower.command(est.pose)
+    mission.start(drive.stamp_ns)
+    cmd = _steer(mission, est, drive.stamp_ns) or VelocityCommand()
     path_m, last_xy, k = 0.0, np.array([drive.pose.x_m, drive.pose.y_m]), 0
     max_steps = int((track.length_m / APPROACH_MPS * 0.5 + 120) / STEP_S)
     while k < max_steps:
@@ -182,48 +184,138 @@ def _drive(
         builder.gyro(gyro.measure(drive.stamp_ns, STEP_S, truth.angular_radps).angle_rad)
         if k % SCAN_EVERY == 0:
             scan = laser.measure(drive.stamp_ns - int(laser.scan_duration_s * NS), drive.pose_at)
-            scan_result = est.scan(np.asarray(scan.ranges_m), _angles(scan))
-            _count_doors(result, scan_result, drive.pose, world)
+            est.queue_scan(np.asarray(scan.ranges_m), _angles(scan), beam_stamps_ns(scan))
         if k % ODOM_EVERY:
             continue
         odom = drive.measure()
         inc = builder.odometry(list(odom.wheel_distance_m), odom.steering_angle_rad, drive.stamp_ns)
         if inc is None:
             continue
-        est.odometry(inc)
+        est.odometry(inc, drive.stamp_ns)
+        for scan_result in est.flush_scans():
+            _count_doors(result, scan_result, drive.pose, visibility)
         for dr in baselines.values():
             dr.update(inc)
         xy = np.array([drive.pose.x_m, drive.pose.y_m])
         path_m += float(np.hypot(*(xy - last_xy)))
         last_xy = xy
         _profile(result, path_m, xy, est.pose, baselines)
-        if est.sigma_m > est.config.alert_sigma_m:
+        cmd = _steer(mission, est, drive.stamp_ns) or cmd
+        if mission.phase == Phase.STOPPED:
             result.reason = f"stopped: position sigma {est.sigma_m:.2f} m over the bound"
             break
-        if follower.progress_m(est.pose[:2]) >= follower.length_m:
+        if not mission.running:
             break
-        cmd = follower.command(est.pose)
     else:
         result.reason = "timeout"
     _finish(result, drive.pose, est.pose, baselines, world, np.asarray(track.points_m[-1]))
     return result
 
 
+def _steer(mission: TransportCore, est: OutdoorEstimator, stamp_ns: int) -> VelocityCommand | None:
+    """The mission's command for the estimate, as the service gets it on ``pose``."""
+    pose = PoseEstimate(x_m=est.pose[0], y_m=est.pose[1], yaw_rad=est.pose[2], covariance=est.cov.ravel())
+    pose.header.stamp_ns = stamp_ns
+    cmds = [o.msg for o in mission.handle("sx/r1/pose", pose) if o.stream == "cmd_vel"]
+    return cmds[-1] if cmds else None  # type: ignore[return-value]
+
+
 def _angles(scan: LaserScan) -> np.ndarray:
     return scan.angle_min_rad + scan.angle_increment_rad * np.arange(len(scan.ranges_m))
 
 
-def _count_doors(result: RunResult, scan_result: ScanResult, truth: Pose2, world: WorldMap) -> None:
-    """A scan 'sees' a door if a map door's centre lies within 15 m in front of the laser."""
+VISIBLE_RANGE_M = 30.0  # LaserConfig.range_at_10pct_m: the LMS 291 still sees a dark facade there
+BEAM_SPACING_RAD = math.radians(0.5)
+MIN_OPENING_BEAMS = 4  # beams through the opening: a gap, not a missing return
+SIDE_WALL_M = 0.6  # wall seen on both sides of the opening (a gap needs an edge on each side) ...
+MIN_SIDE_BEAMS = 3  # ... by at least three beams each: fewer points make no line
+MATCH_M = 0.5  # a sighting within this of a true door's centre is that door
+FALSE_M = 1.0  # a sighting farther than this from every true door is a false door
+RANGE_BANDS_M = (0.0, 5.0, 10.0, 15.0, 20.0, 30.0)
+
+
+class DoorVisibility:
+    """Which true doors a scan can show, judged on the TRUE world: the opening's centre in range and in
+    the field of view, at least ``MIN_OPENING_BEAMS`` beams through the opening and ``MIN_SIDE_BEAMS``
+    on ``SIDE_WALL_M`` of wall on each side of it (sampling, not the detector's thresholds), and the
+    lines of sight to the opening and to ``SIDE_WALL_M`` of wall on both sides free of any
+    other object (cars, trees, bushes, other buildings)."""
+
+    def __init__(self, world: WorldMap, mount_x_m: float) -> None:
+        segs = world.laser_segments()
+        self.p1, self.p2 = np.asarray(segs.p1, float), np.asarray(segs.p2, float)
+        self.mount_x_m = mount_x_m
+        self.doors = []
+        for d in world.doors():
+            a, b = np.asarray(d.p1_m, float), np.asarray(d.p2_m, float)
+            u = (b - a) / np.hypot(*(b - a))
+            opening = [a + 0.15 * u, 0.5 * (a + b), b - 0.15 * u]
+            walls = [a - 0.3 * u, a - SIDE_WALL_M * u, b + 0.3 * u, b + SIDE_WALL_M * u]
+            self.doors.append((0.5 * (a + b), a, b, np.array(opening), np.array(walls)))
+
+    def visible(self, truth: Pose2) -> list[tuple[int, float, bool]]:
+        """(door index, range, resolved) of the doors in range, in view and not occluded; ``resolved``:
+        enough beams fall on the opening and the wall beside it to show the break."""
+        c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
+        laser = np.array([truth.x_m + self.mount_x_m * c, truth.y_m + self.mount_x_m * s])
+        out = []
+        for i, (centre, a, b, opening, walls) in enumerate(self.doors):
+            dist = float(np.hypot(*(centre - laser)))
+            if not 1.0 < dist < VISIBLE_RANGE_M:
+                continue
+            targets = np.vstack([opening, walls])
+            bearing = np.arctan2(targets[:, 1] - laser[1], targets[:, 0] - laser[0]) - truth.yaw_rad
+            if np.any(np.abs(wrap_angle(bearing)) >= 0.5 * math.pi):
+                continue
+            if self._clear(laser, opening, 1e-6) and self._clear(laser, walls, 0.05):
+                out.append((i, dist, self._sampled(laser, a, b, walls)))
+        return out
+
+    @staticmethod
+    def _sampled(laser: np.ndarray, a: np.ndarray, b: np.ndarray, walls: np.ndarray) -> bool:
+        """Enough 0.5-degree beams fall on the opening and on the wall on each side of it to show it."""
+
+        def beams(p: np.ndarray, q: np.ndarray) -> float:
+            span = math.atan2(p[1] - laser[1], p[0] - laser[0]) - math.atan2(q[1] - laser[1], q[0] - laser[0])
+            return abs(float(wrap_angle(span))) / BEAM_SPACING_RAD
+
+        sides = min(beams(a, walls[1]), beams(b, walls[3]))
+        return beams(a, b) >= MIN_OPENING_BEAMS and sides >= MIN_SIDE_BEAMS
+
+    def _clear(self, origin: np.ndarray, targets: np.ndarray, end_tol_m: float) -> bool:
+        """No segment crosses the rays from ``origin`` to ``targets`` short of ``end_tol_m`` before them."""
+        r = targets - origin  # (k, 2)
+        d = self.p2 - self.p1  # (n, 2)
+        w = self.p1 - origin
+        den = r[:, None, 0] * d[None, :, 1] - r[:, None, 1] * d[None, :, 0]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = (w[None, :, 0] * d[None, :, 1] - w[None, :, 1] * d[None, :, 0]) / den
+            u = (w[None, :, 0] * r[:, None, 1] - w[None, :, 1] * r[:, None, 0]) / den
+        t_max = 1.0 - end_tol_m / np.hypot(*r.T)
+        hit = (np.abs(den) > 1e-12) & (t > 1e-6) & (t < t_max[:, None]) & (u >= 0.0) & (u <= 1.0)
+        return not bool(hit.any())
+
+
+def _count_doors(result: RunResult, scan: ScanResult, truth: Pose2, vis: DoorVisibility) -> None:
+    """Per visible door, whether a sighting lies on it; per sighting, whether it is on any true door."""
     c, s = math.cos(truth.yaw_rad), math.sin(truth.yaw_rad)
-    laser = np.array([truth.x_m + 1.3 * c, truth.y_m + 1.3 * s])
-    for door in world.doors():
-        rel = np.asarray(door.centre_m) - laser
-        ahead = rel @ np.array([c, s])
-        if 2.0 < float(np.hypot(*rel)) < 15.0 and ahead > 0.5:
-            result.door_scans += 1
-            result.door_detected += scan_result.doors_seen > 0
-            return
+    body = np.asarray(scan.sightings_body_m, float).reshape(-1, 2)
+    world = np.column_stack(
+        [truth.x_m + c * body[:, 0] - s * body[:, 1], truth.y_m + s * body[:, 0] + c * body[:, 1]]
+    )
+    result.scans += 1
+    for i, dist, resolved in vis.visible(truth):
+        band = int(np.searchsorted(RANGE_BANDS_M, dist, side="right") - 1)
+        hit = bool(len(world)) and float(np.min(np.hypot(*(world - vis.doors[i][0]).T))) < MATCH_M
+        for views in (result.door_views if resolved else {}, result.door_views_unresolved):
+            row = views.setdefault(band, [0, 0])
+            row[0] += 1
+            row[1] += hit
+    centres = np.array([d[0] for d in vis.doors]).reshape(-1, 2)
+    for k, p in enumerate(world):
+        if not len(centres) or float(np.min(np.hypot(*(centres - p).T))) > FALSE_M:
+            result.false_sightings += 1
+            result.false_used += scan.sightings_used[k]
 
 
 def _profile(
@@ -290,10 +382,31 @@ def table2(runs: list[RunResult]) -> dict[str, Any]:
     return out
 
 
+def _door_views(runs: list[RunResult], unresolved: bool = False) -> dict[str, dict[str, Any]]:
+    """Visible door views and the share detected, in all and per range band of the door's centre."""
+    out = {}
+    total = [0, 0]
+    for band in range(len(RANGE_BANDS_M) - 1):
+        tables = [r.door_views_unresolved if unresolved else r.door_views for r in runs]
+        seen = sum(t.get(band, [0, 0])[0] for t in tables)
+        hit = sum(t.get(band, [0, 0])[1] for t in tables)
+        total[0] += seen
+        total[1] += hit
+        name = f"{RANGE_BANDS_M[band]:.0f}-{RANGE_BANDS_M[band + 1]:.0f}m"
+        out[name] = {"visible": seen, "detected": hit, "rate": hit / seen if seen else None}
+    out["all"] = {
+        "visible": total[0],
+        "detected": total[1],
+        "rate": total[1] / total[0] if total[0] else None,
+    }
+    return out
+
+
 def metrics(runs: list[RunResult], track_m: float) -> dict[str, Any]:
     full = np.array([r.error_xy_m for r in runs])
     euclid_cm = np.hypot(*full.T) * 100.0
-    doors = sum(r.door_scans for r in runs)
+    views = _door_views(runs)
+    scans = sum(r.scans for r in runs)
     return {
         "track_m": track_m,
         "runs": len(runs),
@@ -301,12 +414,29 @@ def metrics(runs: list[RunResult], track_m: float) -> dict[str, Any]:
         "std_error_cm": float(euclid_cm.std(ddof=1)) if len(runs) > 1 else 0.0,
         "max_error_cm": float(euclid_cm.max()),
         "door_success_rate": sum(r.entered for r in runs) / len(runs),
-        "door_detection_rate": sum(r.door_detected for r in runs) / doors if doors else None,
+        "door_detection_rate": views["all"]["rate"],
+        "door_detection": views,
+        "door_detection_in_view_any": _door_views(runs, unresolved=True),
+        "false_doors_per_scan": sum(r.false_sightings for r in runs) / scans if scans else None,
+        "false_doors_used": sum(r.false_used for r in runs),
+        "scans": scans,
         "table1": table1(full),
         "table1_kalman_only": table1(np.array([r.kalman_error_xy_m for r in runs])),
         "table1_gyrodometry_only": table1(np.array([r.gyrodometry_error_xy_m for r in runs])),
         "table2": table2(runs),
         "failures": [{"seed": r.seed, "reason": r.reason} for r in runs if not r.entered],
+        "per_run": [
+            {
+                "seed": r.seed,
+                "error_xy_cm": [100.0 * v for v in r.error_xy_m],
+                "kalman_error_xy_cm": [100.0 * v for v in r.kalman_error_xy_m],
+                "gyrodometry_error_xy_cm": [100.0 * v for v in r.gyrodometry_error_xy_m],
+                "entered": r.entered,
+                "reason": r.reason,
+                "exceed_m": r.exceed_m,
+            }
+            for r in runs
+        ],
     }
 
 
@@ -316,12 +446,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--first-seed", type=int, default=1000, help="reported figures use seeds >= 1000")
     p.add_argument("--json", type=Path, required=True)
+    p.add_argument(
+        "--bare-door-lines",
+        action="store_true",
+        help="doors on the bare Hough cells, without the line refit (the detector before issue 8's fix)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     wall0 = time.perf_counter()
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
-    config = OutdoorConfig()
+    config = OutdoorConfig(doors=DoorConfig(refine_lines=not args.bare_door_lines))
     runs = []
     for seed in seeds:
         runs.append(run_once(seed, args.track, config))
@@ -349,7 +484,17 @@ def _conditions(seeds: list[int], config: OutdoorConfig, wall_s: float) -> dict[
         "slip_fraction": SLIP,
         "bump_height_m": BUMP_HEIGHT_M,
         "start_error": {"sigma_m": START_ERROR[0], "sigma_rad": START_ERROR[1]},
-        "estimator": {k: v for k, v in asdict(config).items() if k not in ("doors", "walls")},
+        "estimator": asdict(config),
+        "mission": {k: v for k, v in asdict(_mission_config(Track("", ()))).items() if k != "track"},
+        "door_visibility": {
+            "range_m": [1.0, VISIBLE_RANGE_M],
+            "min_opening_beams": MIN_OPENING_BEAMS,
+            "side_wall_m": SIDE_WALL_M,
+            "min_side_beams": MIN_SIDE_BEAMS,
+            "match_m": MATCH_M,
+            "false_door_m": FALSE_M,
+            "occlusion": "rays to the opening and the side walls against the true world",
+        },
         "speed_mps": CRUISE_MPS,
     }
 
@@ -401,8 +546,20 @@ def _print_table(out: dict[str, Any]) -> None:
         lines.append(
             f"{name:12s} {m['euclid']:8.1f} {s['euclid']:8.1f} {m['abs_dx']:9.1f} {m['abs_dy']:9.1f}"
         )
-    rate = out["door_detection_rate"]
-    lines.append(f"door detection rate: {rate:.1%}" if rate is not None else "door detection rate: n/a")
+    loose = out["door_detection_in_view_any"]
+    lines.append("doors in view and not occluded: resolved by the beams (the rate) | also unresolved")
+    for band, row in out["door_detection"].items():
+        rate = f"{row['rate']:.1%}" if row["rate"] is not None else "n/a"
+        other = loose[band]
+        wide = f"{other['rate']:.1%}" if other["rate"] is not None else "n/a"
+        lines.append(
+            f"  {band:>7s}: {row['visible']:6d} views, detected {rate:>6s}"
+            f" | {other['visible']:6d} views, {wide:>6s}"
+        )
+    lines.append(
+        f"false doors: {out['false_doors_per_scan']:.4f} per scan over {out['scans']} scans, "
+        f"{out['false_doors_used']} of them associated with a map door"
+    )
     for bound, row in out["table2"].items():
         lines.append(
             f"error > {bound}: {row['runs_exceeding']} runs, min {row['min_m']} m, mean {row['mean_m']} m"

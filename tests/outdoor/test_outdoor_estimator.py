@@ -79,6 +79,7 @@ def _messages(seed: int, seconds: float):
         out.append((key("gyro"), gyro.measure(drive.stamp_ns, 0.01, truth.angular_radps)))
         if k % 5 == 0:
             out.append((key("odom"), drive.measure()))
+            out.append((key("truth"), drive.ground_truth()))  # for the test only: no core reads it
         if k % 20 == 0:
             out.append(
                 (key("scan"), laser.measure(drive.stamp_ns - int(laser.scan_duration_s * 1e9), drive.pose_at))

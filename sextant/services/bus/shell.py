@@ -41,6 +41,8 @@ SERVICES: dict[str, str] = {
     "estimator": "sextant.services.estimator.service",
     "sim": "sextant.drivers.sim.robot",
     "mission": "sextant.services.mission.service",
+    "outdoor": "sextant.services.estimator.outdoor",
+    "transport": "sextant.services.mission.transport",
     "ui": "sextant.services.ui.service",
     "laser": "sextant.drivers.sick",
     "base": "sextant.drivers.p2os",

@@ -14,13 +14,18 @@ The graph has one pose per scan and is built in named steps, as in gtsam's examp
    a lag of ``lag_m`` = 10 m: a heading correction moves every pose of the last 10 m with it (the seed's
    queue of the last 10 m, tracked back), and older poses are marginalised.
 
-``OutdoorCore`` wraps it as a service core (odometry, gyro, scans and initial pose in; poses and an
-alert when the position uncertainty exceeds ``alert_sigma_m`` out).
+``OutdoorCore`` wraps it as a service core (odometry, gyro, scans, DGPS fixes and the initial pose in;
+poses and an alert when the position uncertainty exceeds ``alert_sigma_m`` out), and ``run`` is the
+service (``sextant run outdoor``). ``LocalTangentPlane`` turns a ``GnssFix``'s latitude/longitude into
+the map frame (WGS84, east-north plane at a configured origin). Scans are motion-compensated with the
+odometry trail and attached to the first odometry pose after their last beam.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import gtsam
@@ -28,9 +33,20 @@ import numpy as np
 from google.protobuf.message import Message
 from gtsam.symbol_shorthand import X
 
-from sextant.schemas import Alert, GyroRate, Header, InitialPose, LaserScan, PoseEstimate, WheelOdometry
+from sextant.schemas import (
+    Alert,
+    GnssFix,
+    GyroRate,
+    Header,
+    InitialPose,
+    LaserScan,
+    PoseEstimate,
+    WheelOdometry,
+)
 from sextant.services.bus import streams as st
+from sextant.services.bus.config import ConfigError
 from sextant.services.bus.core import Output
+from sextant.services.bus.shell import ServiceContext, run_core
 from sextant.services.estimator.outdoor_features import (
     DoorConfig,
     DoorDetector,
@@ -38,18 +54,111 @@ from sextant.services.estimator.outdoor_features import (
     WallHistogramConfig,
     WallOrientation,
     heading_from_walls,
+    motion_compensate,
 )
 from sextant.services.estimator.outdoor_odometry import (
     Gyrodometry,
     Increment,
     IncrementBuilder,
+    PoseTrail,
     Step,
     compose,
 )
 from sextant.world.geometry import wrap_angle
-from sextant.world.map import FeatureKind, WorldMap
+from sextant.world.map import FeatureKind, WorldMap, read_dxf
+
+log = logging.getLogger(__name__)
 
 CHI2_2DOF_999 = 13.82
+
+
+WGS84_A_M = 6378137.0
+WGS84_F = 1.0 / 298.257223563
+WGS84_E2 = WGS84_F * (2.0 - WGS84_F)
+
+
+@dataclass
+class GnssConfig:
+    """The ``[outdoor.gnss]`` table: where the map frame sits on the WGS84 ellipsoid.
+
+    ``origin_deg`` is (latitude, longitude) of the map point ``origin_map_m`` (and ``origin_alt_m`` its
+    ellipsoidal height); ``map_yaw_rad`` the angle from East to the map's x axis, counter-clockwise
+    (0 for a map drawn east-north, the grid convergence for a cadastral projection) and
+    ``map_scale`` the projection's grid scale there (map metres per true metre). Empty
+    ``origin_deg``: DGPS fixes are ignored.
+    """
+
+    origin_deg: tuple[float, ...] = ()
+    origin_alt_m: float = 0.0
+    origin_map_m: tuple[float, float] = (0.0, 0.0)
+    map_yaw_rad: float = 0.0
+    map_scale: float = 1.0
+    """Grid scale of the map's projection at the origin (UTM: 0.9996 on the central meridian)."""
+
+    def validate(self) -> None:
+        if self.map_scale <= 0:
+            raise ValueError("[outdoor.gnss] map_scale: must be positive")
+        if not self.origin_deg:
+            return
+        if len(self.origin_deg) != 2:
+            raise ValueError("[outdoor.gnss] origin_deg: expected [latitude_deg, longitude_deg]")
+        lat, lon = self.origin_deg
+        if not (-90.0 < lat < 90.0 and -180.0 <= lon <= 180.0):
+            raise ValueError(f"[outdoor.gnss] origin_deg: {lat}, {lon} is no latitude/longitude")
+        if len(self.origin_map_m) != 2:
+            raise ValueError("[outdoor.gnss] origin_map_m: expected [x_m, y_m]")
+
+
+def _ecef(lat_rad: float, lon_rad: float, alt_m: float) -> np.ndarray:
+    n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat_rad) ** 2)
+    c = math.cos(lat_rad)
+    return np.array(
+        [
+            (n + alt_m) * c * math.cos(lon_rad),
+            (n + alt_m) * c * math.sin(lon_rad),
+            (n * (1.0 - WGS84_E2) + alt_m) * math.sin(lat_rad),
+        ]
+    )
+
+
+class LocalTangentPlane:
+    """WGS84 latitude/longitude to the map frame through the east-north-up plane at the origin.
+
+    Exact ellipsoid geometry (geodetic -> ECEF -> ENU) with numpy alone; the plane's flatness costs
+    under a millimetre within 1 km of the origin (the drop of the Earth's surface is ~8 cm per km,
+    which goes into "up", not into east-north), ample for a campus and for DGPS's metre noise.
+    """
+
+    def __init__(self, config: GnssConfig) -> None:
+        if not config.origin_deg:
+            raise ValueError("LocalTangentPlane: GnssConfig.origin_deg is empty")
+        lat, lon = (math.radians(v) for v in config.origin_deg)
+        self.origin_ecef = _ecef(lat, lon, config.origin_alt_m)
+        sl, cl, sp, cp = math.sin(lon), math.cos(lon), math.sin(lat), math.cos(lat)
+        self.ecef_to_enu = np.array([[-sl, cl, 0.0], [-sp * cl, -sp * sl, cp], [cp * cl, cp * sl, sp]])
+        c, s = math.cos(config.map_yaw_rad), math.sin(config.map_yaw_rad)
+        self.enu_to_map = config.map_scale * np.array([[c, s], [-s, c]])
+        self.origin_map_m = np.asarray(config.origin_map_m, float)
+
+    def to_map(self, latitude_deg: float, longitude_deg: float, altitude_m: float = 0.0) -> np.ndarray:
+        """(x_m, y_m) in the map frame."""
+        p = _ecef(math.radians(latitude_deg), math.radians(longitude_deg), altitude_m)
+        enu = self.ecef_to_enu @ (p - self.origin_ecef)
+        return self.origin_map_m + self.enu_to_map @ enu[:2]
+
+    def to_geodetic(self, xy_m: np.ndarray, up_m: float = 0.0) -> tuple[float, float, float]:
+        """(latitude_deg, longitude_deg, altitude_m) of a map point ``up_m`` above the plane."""
+        en = np.linalg.solve(self.enu_to_map, np.asarray(xy_m, float) - self.origin_map_m)
+        x, y, z = self.origin_ecef + self.ecef_to_enu.T @ np.array([en[0], en[1], up_m])
+        lon = math.atan2(y, x)
+        p = math.hypot(x, y)
+        lat = math.atan2(z, p * (1.0 - WGS84_E2))
+        for _ in range(6):  # fixed-point iteration on the latitude; converges to < 1e-12 rad
+            n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+            alt = p / math.cos(lat) - n
+            lat = math.atan2(z, p * (1.0 - WGS84_E2 * n / (n + alt)))
+        n = WGS84_A_M / math.sqrt(1.0 - WGS84_E2 * math.sin(lat) ** 2)
+        return math.degrees(lat), math.degrees(lon), p / math.cos(lat) - n
 
 
 @dataclass
@@ -72,10 +181,12 @@ class OutdoorConfig:
     start_sigmas: tuple[float, float, float] = (0.05, 0.05, math.radians(1.0))
     use_doors: bool = True
     use_walls: bool = True
+    motion_compensation: bool = True
+    gnss: GnssConfig = field(default_factory=GnssConfig)
     doors: DoorConfig = field(default_factory=DoorConfig)
     walls: WallHistogramConfig = field(default_factory=WallHistogramConfig)
 
-    def __post_init__(self) -> None:
+    def validate(self) -> None:
         for name in (
             "lag_m",
             "door_sigma_m",
@@ -90,6 +201,7 @@ class OutdoorConfig:
                 raise ValueError(f"[outdoor] {name}: must be positive")
         if len(self.start_sigmas) != 3 or min(self.start_sigmas) <= 0:
             raise ValueError("[outdoor] start_sigmas: three positive sigmas (x_m, y_m, yaw_rad)")
+        self.gnss.validate()
 
 
 @dataclass(frozen=True)
@@ -184,9 +296,14 @@ def _huber(sigmas: list[float]) -> gtsam.noiseModel.Base:
 # ------------------------------------------------------------------------------------------ the graph
 @dataclass
 class ScanResult:
+    """What one scan gave: each door sighting's centre in the robot frame and whether a map door
+    was associated with it (an evaluator compares them with the truth), and the wall heading."""
+
     doors_seen: int = 0
     doors_used: int = 0
     wall_used: bool = False
+    sightings_body_m: list[tuple[float, float]] = field(default_factory=list)
+    sightings_used: list[bool] = field(default_factory=list)
 
 
 class OutdoorEstimator:
@@ -195,11 +312,13 @@ class OutdoorEstimator:
     def __init__(self, outdoor_map: OutdoorMap, config: OutdoorConfig | None = None) -> None:
         self.map = outdoor_map
         self.config = config or OutdoorConfig()
+        self.config.validate()
         self.gyrodometry = Gyrodometry()
         self.doors = DoorDetector(self.config.doors)
         self.walls = WallOrientation(self.config.walls)
         params = gtsam.ISAM2Params()
         params.setRelinearizeThreshold(0.01)
+        params.setFactorization("QR")  # odometry steps of 0.1 mm beside metre priors: Cholesky gives up
         params.relinearizeSkip = 1
         self.smoother = gtsam.IncrementalFixedLagSmoother(self.config.lag_m, params)
         self.key = -1
@@ -210,6 +329,8 @@ class OutdoorEstimator:
         self._delta_var = np.zeros(3)
         self._pending = gtsam.NonlinearFactorGraph()
         self._wall_at_m = -math.inf
+        self.trail = PoseTrail()
+        self._scans: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=2)
 
     @property
     def started(self) -> bool:
@@ -231,8 +352,10 @@ class OutdoorEstimator:
         )
         self._update(graph, self.pose)
 
-    def odometry(self, inc: Increment) -> Step:
-        """Dead-reckon between scans; the step accumulates into the next between-factor."""
+    def odometry(self, inc: Increment, stamp_ns: int | None = None) -> Step:
+        """Dead-reckon between scans; the step accumulates into the next between-factor.
+
+        With ``stamp_ns`` the pose joins the trail that queued scans are compensated with."""
         step = self.gyrodometry.step(inc)
         d = step.delta()
         self._delta = compose(self._delta, d)
@@ -245,11 +368,35 @@ class OutdoorEstimator:
         f = np.array([[1.0, 0.0, -move[1]], [0.0, 1.0, move[0]], [0.0, 0.0, 1.0]])
         g = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         self.cov = f @ self.cov @ f.T + g @ np.diag(step.variance) @ g.T
+        if stamp_ns is not None:
+            self.trail.append(stamp_ns, self.pose)
         return step
 
-    def dgps(self, xy_m: np.ndarray) -> None:
+    def queue_scan(self, ranges_m: np.ndarray, angles_rad: np.ndarray, beam_stamps_ns: np.ndarray) -> None:
+        """A scan to be used at the first odometry pose at or after its last beam (``flush_scans``):
+        that pose becomes its node, and each beam is moved to it by the trail (motion compensation)."""
+        self._scans.append((np.asarray(ranges_m, float), np.asarray(angles_rad, float), beam_stamps_ns))
+
+    def flush_scans(self) -> list[ScanResult]:
+        """Use the queued scans whose beams all lie inside the odometry trail."""
+        latest = self.trail.latest_ns
+        out: list[ScanResult] = []
+        while self._scans and latest is not None and int(self._scans[0][2].max()) <= latest:
+            ranges, angles, stamps = self._scans.popleft()
+            if self.config.motion_compensation:
+                ranges, angles = motion_compensate(
+                    ranges,
+                    angles,
+                    self.trail.at(stamps),
+                    self.trail.at(np.array([latest]))[0],
+                    self._mount_xy(),
+                )
+            out.append(self.scan(ranges, angles))
+        return out
+
+    def dgps(self, xy_m: np.ndarray, sigma_m: float | None = None) -> None:
         """A DGPS fix, queued for the next scan's pose; Cauchy-robust against multipath outliers."""
-        sigma = self.config.dgps_sigma_m
+        sigma = max(self.config.dgps_sigma_m, sigma_m or 0.0)
         base = gtsam.noiseModel.Isotropic.Sigma(2, sigma)
         noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Cauchy.Create(1.0), base)
         self._pending.add(position_factor(X(self.key + 1), np.asarray(xy_m, float), noise))
@@ -281,6 +428,9 @@ class OutdoorEstimator:
     def _mount(self) -> np.ndarray:
         return np.array([self.config.mount_x_m, self.config.mount_y_m])
 
+    def _mount_xy(self) -> tuple[float, float]:
+        return self.config.mount_x_m, self.config.mount_y_m
+
     def _doors(
         self, key: int, ranges: np.ndarray, angles: np.ndarray, graph: gtsam.NonlinearFactorGraph
     ) -> ScanResult:
@@ -289,6 +439,8 @@ class OutdoorEstimator:
         for s in sightings:
             z = np.array(s.centre_m) + self._mount()
             match = self._associate(z, s.direction_rad)
+            result.sightings_body_m.append((float(z[0]), float(z[1])))
+            result.sightings_used.append(match is not None)
             if match is None:
                 continue
             graph.add(door_factor(X(key), self.map.doors[match].centre_m, z, self._door_noise(s, z)))
@@ -378,11 +530,14 @@ class OutdoorEstimator:
 
 # ------------------------------------------------------------------------------------------ the core
 class OutdoorCore:
-    """Service core: ``odom``, ``gyro``, ``scan`` and ``initial_pose`` in; ``pose`` and ``alert`` out."""
+    """Service core: ``odom``, ``gyro``, ``scan``, ``gnss`` and ``initial_pose`` in; ``pose`` and ``alert``
+    out. Scans are used at the first odometry after their last beam, motion-compensated to it."""
 
     def __init__(self, robot: str, outdoor_map: OutdoorMap, config: OutdoorConfig | None = None) -> None:
         self.robot = robot
         self.estimator = OutdoorEstimator(outdoor_map, config)
+        gnss = self.estimator.config.gnss
+        self.plane = LocalTangentPlane(gnss) if gnss.origin_deg else None
         self._increments = IncrementBuilder()
         self._alerted = False
 
@@ -392,6 +547,7 @@ class OutdoorCore:
             st.robot_key(r, "odom"): WheelOdometry,
             st.robot_key(r, "gyro"): GyroRate,
             st.robot_key(r, "scan"): LaserScan,
+            st.robot_key(r, "gnss"): GnssFix,
             st.robot_key(r, "initial_pose"): InitialPose,
         }
 
@@ -404,8 +560,18 @@ class OutdoorCore:
         elif stream == "odom":
             return self._odometry(msg)  # type: ignore[arg-type]
         elif stream == "scan" and self.estimator.started:
-            self.estimator.scan(np.asarray(msg.ranges_m), _angles(msg))  # type: ignore[arg-type]
+            self.estimator.queue_scan(np.asarray(msg.ranges_m), _angles(msg), beam_stamps_ns(msg))  # type: ignore[arg-type]
+        elif stream == "gnss" and self.estimator.started and self.plane is not None:
+            self._gnss(msg)  # type: ignore[arg-type]
         return []
+
+    def _gnss(self, fix: GnssFix) -> None:
+        if fix.fix_type == 0:
+            return
+        xy = self.plane.to_map(fix.latitude_deg, fix.longitude_deg, fix.altitude_m)  # type: ignore[union-attr]
+        cov = list(fix.position_covariance)
+        sigma = math.sqrt(max(cov[0], cov[4], 0.0)) if len(cov) == 9 else None
+        self.estimator.dgps(xy, sigma)
 
     def _odometry(self, msg: WheelOdometry) -> list[Output]:
         inc = self._increments.odometry(
@@ -413,7 +579,8 @@ class OutdoorCore:
         )
         if inc is None or not self.estimator.started:
             return []
-        self.estimator.odometry(inc)
+        self.estimator.odometry(inc, msg.header.stamp_ns)
+        self.estimator.flush_scans()
         est = self.estimator
         header = Header(stamp_ns=msg.header.stamp_ns, frame_id="map", robot=self.robot)
         out = [
@@ -435,6 +602,27 @@ class OutdoorCore:
                 Output("alert", Alert(header=header, code="pose.uncertain", text=text, source="outdoor"))
             )
         return out
+
+
+def beam_stamps_ns(scan: LaserScan) -> np.ndarray:
+    """Each beam's time: the header stamp plus its offset (all the header's if the scan has none)."""
+    n = len(scan.ranges_m)
+    offsets = np.asarray(scan.beam_time_offset_us, np.int64)
+    if len(offsets) != n:
+        offsets = np.zeros(n, np.int64)
+    return scan.header.stamp_ns + offsets * 1000
+
+
+def run(ctx: ServiceContext) -> None:
+    """``sextant run outdoor``: the ``[outdoor]`` table; ``map_path`` names the given map (DXF)."""
+    config = ctx.table(OutdoorConfig)
+    if not config.map_path:
+        raise ConfigError(f"{ctx.config_path} [outdoor]: map_path is required (the given map, a DXF)")
+    outdoor_map = OutdoorMap(read_dxf(config.map_path))
+    log.info(
+        "map %s: %d doors, %d wall lines", config.map_path, len(outdoor_map.doors), len(outdoor_map.wall_p1)
+    )
+    run_core(ctx, OutdoorCore(ctx.robot, outdoor_map, config))
 
 
 def _angles(scan: LaserScan) -> np.ndarray:

@@ -4,11 +4,15 @@ angle histograms (``001_…`` §3.2).
 - ``DoorDetector``: the Hough transform votes the scan's points into lines, but what it reports is
   not a segment: it is a *line break* of door width, a gap between two collinear wall pieces through
   which the beams see beyond the wall line (or nothing). Occluders in front of a wall (a tree, a car)
-  also break the line, but their beams end before it, so they are rejected.
+  also break the line, but their beams end before it, so they are rejected. Each accumulator peak
+  is refitted to its points by total least squares before its inliers are taken: a long facade seen
+  a fraction of a theta step off would otherwise split into two lines and lose its door.
 - ``WallOrientation``: the directions of short chords between neighbouring points, folded modulo
   90 degrees (buildings are rectangular) and weighted by length, in a circular histogram. Only a peak
   ``peak_ratio`` times above the histogram's average counts: a wall long enough to be worth it.
   ``map_orientation_rad`` gives the same value from the map's walls near the estimated pose.
+
+``motion_compensate`` moves each beam's point to one robot pose (the scan's beams span ~20 ms).
 
 All functions are pure and vectorised over the 361 points of an LMS 291 scan.
 """
@@ -37,6 +41,7 @@ class DoorConfig:
     side_length_m: float = 0.6
     beyond_m: float = 0.3  # a beam in the gap must end this far beyond the wall line (or not return)
     min_gap_beams: int = 2
+    refine_lines: bool = True  # least-squares fit of each Hough line (False: the bare accumulator cell)
 
     def __post_init__(self) -> None:
         for name in ("door_width_m", "width_tolerance_m", "max_range_m", "theta_step_rad", "rho_step_m"):
@@ -96,7 +101,7 @@ class DoorDetector:
             line = self._strongest_line(votes)
             if line is None:
                 break
-            theta, rho = line
+            theta, rho = self._refine(pts, free, *line) if cfg.refine_lines else line
             residual = np.abs(pts @ np.array([math.cos(theta), math.sin(theta)]) - rho)
             inliers = free & (residual < cfg.inlier_m)
             if not inliers.any():
@@ -125,6 +130,26 @@ class DoorDetector:
             return None
         t_idx, r_idx = divmod(best, self._n_rho)
         return float(self._thetas[t_idx]), r_idx * cfg.rho_step_m - cfg.max_range_m
+
+    def _refine(self, pts: np.ndarray, free: np.ndarray, theta: float, rho: float) -> tuple[float, float]:
+        """The Hough cell's line fitted to its points by total least squares, twice: a wall 20 m long
+        seen a fraction of a theta step off would otherwise split into two lines at its far end."""
+        cfg = self.config
+        band = cfg.rho_step_m + 0.5 * cfg.theta_step_rad * cfg.max_range_m * 0.5
+        for width in (max(band, cfg.inlier_m), cfg.inlier_m):
+            normal = np.array([math.cos(theta), math.sin(theta)])
+            near = pts[free & (np.abs(pts @ normal - rho) < width)]
+            if len(near) < cfg.min_votes:
+                break
+            mean = near.mean(axis=0)
+            dx, dy = (near - mean).T
+            # Direction of the largest spread (closed form of the 2x2 eigenproblem); the normal is across.
+            along = 0.5 * math.atan2(2.0 * float(dx @ dy), float(dx @ dx - dy @ dy))
+            n = np.array([-math.sin(along), math.cos(along)])
+            if n @ normal < 0:
+                n = -n
+            theta, rho = math.atan2(n[1], n[0]), float(mean @ n)
+        return theta, rho
 
     def _breaks(
         self, inl: np.ndarray, theta: float, rho: float, ranges_m: np.ndarray, angles_rad: np.ndarray
@@ -189,6 +214,41 @@ class DoorDetector:
             return None
         t = cross_t[aimed]
         return float(t.min()), float(t.max())
+
+
+def motion_compensate(
+    ranges_m: np.ndarray,
+    angles_rad: np.ndarray,
+    beam_poses: np.ndarray,
+    ref_pose: np.ndarray,
+    mount_m: tuple[float, float],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The scan as the laser would have seen it from the robot's pose ``ref_pose``.
+
+    The LMS 291 takes its 361 beams over two mirror turns (~20 ms, the interlaced 1-degree sweeps 13 ms
+    apart); at 1 m/s the robot moves centimetres meanwhile. Each beam's point is placed in the world by
+    the robot's pose at its own time (``beam_poses``, (N, 3), any consistent frame, e.g. dead
+    reckoning) and brought back into the laser frame at ``ref_pose``. Beams without a return keep
+    their range and turn with the robot's heading change.
+    """
+    r = np.asarray(ranges_m, float)
+    a = np.asarray(angles_rad, float)
+    poses = np.asarray(beam_poses, float)
+    mx, my = mount_m
+    # Laser frame -> robot frame at the beam's time -> world.
+    px, py = mx + r * np.cos(a), my + r * np.sin(a)
+    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    wx, wy = poses[:, 0] + c * px - s * py, poses[:, 1] + s * px + c * py
+    # World -> robot frame at the reference pose -> laser frame.
+    cr, sr = math.cos(ref_pose[2]), math.sin(ref_pose[2])
+    dx, dy = wx - ref_pose[0], wy - ref_pose[1]
+    qx, qy = cr * dx + sr * dy - mx, -sr * dx + cr * dy - my
+    turn = poses[:, 2] - ref_pose[2]
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(r) & (r > 0.0)
+    out_r = np.where(valid, np.hypot(qx, qy), r)
+    out_a = np.where(valid, np.arctan2(qy, qx), a + turn)
+    return out_r, out_a
 
 
 # ----------------------------------------------------------------------------------------- walls

@@ -209,6 +209,43 @@ class IncrementBuilder:
         return Increment(left - last[0], right - last[1], steering_rad, self._gyro_angle_rad - last[2], dt_s)
 
 
+class PoseTrail:
+    """Dead-reckoned poses with their stamps over the last ``horizon_ns``: where the robot was (in the
+    odometry's own frame, which is all that motion compensation needs) at any recent instant."""
+
+    def __init__(self, horizon_ns: int = 2_000_000_000) -> None:
+        self.horizon_ns = horizon_ns
+        self._stamps: list[int] = []
+        self._poses: list[np.ndarray] = []
+        self._yaw_unwrapped = 0.0
+
+    def append(self, stamp_ns: int, pose: np.ndarray) -> None:
+        if self._stamps and stamp_ns <= self._stamps[-1]:
+            return  # out of order or repeated: the trail only moves forward
+        if self._poses:
+            self._yaw_unwrapped += float(wrap_angle(pose[2] - self._poses[-1][2]))
+        else:
+            self._yaw_unwrapped = float(pose[2])
+        self._stamps.append(int(stamp_ns))
+        self._poses.append(np.array([pose[0], pose[1], self._yaw_unwrapped]))
+        while self._stamps[-1] - self._stamps[0] > self.horizon_ns:
+            del self._stamps[0], self._poses[0]
+
+    @property
+    def latest_ns(self) -> int | None:
+        return self._stamps[-1] if self._stamps else None
+
+    def at(self, stamps_ns: np.ndarray) -> np.ndarray:
+        """(N, 3) poses at the stamps, interpolated (held at the ends of the trail)."""
+        if not self._stamps:
+            raise ValueError("PoseTrail.at: no poses yet")
+        t = np.asarray(self._stamps, np.int64)
+        q = (np.asarray(stamps_ns, np.int64) - t[-1]).astype(float)
+        ts = (t - t[-1]).astype(float)
+        xyz = np.asarray(self._poses)
+        return np.column_stack([np.interp(q, ts, xyz[:, i]) for i in range(3)])
+
+
 class DeadReckoning:
     """Integrates the steps of one of the estimators above from a start pose."""
 
