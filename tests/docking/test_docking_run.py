@@ -9,7 +9,7 @@ from sextant.drivers.sim.camera import ImagingConfig
 from sextant.services.docking.core import DockingConfig, Phase
 from sextant.services.docking.simulation import Scenario, run_docking
 
-FAST = ImagingConfig(max_blur_subframes=1)  # motion blur off: labelled, for test speed
+FAST = ImagingConfig(max_blur_subframes=1, supersample=1)  # motion blur and anti-aliasing off: for speed
 
 
 def test_docking_from_the_edge_of_the_envelope_ends_within_the_window() -> None:
@@ -24,7 +24,8 @@ def test_docking_from_the_edge_of_the_envelope_ends_within_the_window() -> None:
 
 
 def test_hidden_marker_aborts_backs_off_and_stops() -> None:
-    r = run_docking(Scenario(0.0, 0.0, lux=30.0, seed=8, imaging=FAST, occlude_after_s=1.5), DockingConfig())
+    scenario = Scenario(0.0, 0.0, lux=30.0, seed=8, imaging=FAST, occlude_after_s=1.5, extra_s=0.5)
+    r = run_docking(scenario, DockingConfig(max_duration_s=4.0))
     core = r.core
     assert core.phase == Phase.FAILED
     assert r.outcome == "docking.marker_lost"

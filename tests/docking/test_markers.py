@@ -31,7 +31,7 @@ def truth_planar(camera: DockingCamera, pose: Pose2) -> Pose2:
     return planar_from_rt(cv2.Rodrigues(t[:3, :3])[0], t[:3, 3])
 
 
-@pytest.mark.parametrize(("lux", "max_yaw_deg"), [(7.0, 10.0), (90.0, 3.0)])
+@pytest.mark.parametrize(("lux", "max_yaw_deg"), [(7.0, 10.0), (90.0, 2.0)])
 def test_pose_of_a_rendered_marker_at_the_docking_goal(lux: float, max_yaw_deg: float) -> None:
     camera = DockingCamera(
         DockingSceneConfig(), np.random.default_rng(1001), imaging=ImagingConfig(max_blur_subframes=1)
@@ -45,10 +45,17 @@ def test_pose_of_a_rendered_marker_at_the_docking_goal(lux: float, max_yaw_deg: 
         found = estimator.detect(camera.render(pose))
         assert len(found) == 1 and found[0].marker_id == 0
         p = found[0].pose.camera_from_marker
-        errors.append((p.x_m - truth.x_m, p.y_m - truth.y_m, float(wrap_angle(p.yaw_rad - truth.yaw_rad))))
+        # Seen almost square on, IPPE's two solutions are both plausible: the tracker takes the one its
+        # prediction supports, so the nearer one is what counts here.
+        candidates = [found[0].pose, found[0].alternative]
+        yaw = min(
+            abs(float(wrap_angle(c.camera_from_marker.yaw_rad - truth.yaw_rad))) for c in candidates if c
+        )
+        errors.append((p.x_m - truth.x_m, p.y_m - truth.y_m, yaw))
     e = np.abs(np.array(errors)).max(axis=0)
-    # The renderer's blur and gamma shrink the code by a fraction of a pixel: ~2 % range bias.
-    assert e[0] < 0.04 and e[1] < 0.01 and math.degrees(e[2]) < max_yaw_deg, e
+    # Auto exposure on the whole frame clips the white from ~30 lux: the range then reads up to ~2 %
+    # long (the docking core meters on the marker instead; test_edges_and_exposure).
+    assert e[0] < 0.025 and e[1] < 0.005 and math.degrees(e[2]) < max_yaw_deg, e
 
 
 def test_the_legacy_estimate_is_kept_for_comparison() -> None:

@@ -12,7 +12,9 @@ What the docking seed (`003_…` §III–V) says the camera faces, and what this
   material (reflections in the bright) and, optionally, a soft shadow across the marker (shadows in the
   dark);
 * an auto-exposing sensor: exposure time up to the frame period, then analogue gain, so a dark scene is
-  dim and noisy (shot noise, read noise, pixel non-uniformity) and a bright one may clip;
+  dim and noisy (shot noise, read noise, pixel non-uniformity) and a bright one may clip (metered on
+  the whole frame, the white marker on a dark shutter clips from ~30 lux); or a manual exposure
+  (``set_exposure``), as UVC cameras take one;
 * motion blur from the robot's motion during the exposure, by averaging sub-frames;
 * 8-bit gamma-encoded grey, JPEG-compressed, in a ``CameraFrame``.
 
@@ -384,7 +386,7 @@ class _Texture:
     def sample(self, u: np.ndarray, v: np.ndarray, footprint_m: float) -> np.ndarray:
         """(albedo, specular) at plane points (N,), from the mip level whose texels match the footprint."""
         ratio = max(footprint_m / self.texel_m, 1.0)
-        level = int(np.clip(math.floor(math.log2(ratio)), 0, len(self.levels) - 1))
+        level = int(np.clip(math.ceil(math.log2(ratio)), 0, len(self.levels) - 1))
         image = self.levels[level]
         texel_m = self.texel_m * 2**level
         map_x = ((u - self.u0) / texel_m - 0.5).astype(np.float32)
@@ -686,6 +688,7 @@ class DockingCamera:
         self.mount = mount or CameraMount()
         self.lighting = lighting or Lighting()
         self.last_exposure: Exposure | None = None
+        self._manual: tuple[float, float] | None = None
         self._rng = rng
         self._base_from_camera = self.mount.base_from_camera()
         half = scene.marker.outer_size_m / 2.0
@@ -704,6 +707,20 @@ class DockingCamera:
     def frame_period_ns(self) -> int:
         """Time between frames at the configured frame rate (the caller schedules ``measure``)."""
         return round(1e9 / self.imaging.frame_rate_hz)
+
+    def set_exposure(self, exposure_s: float, gain: float = 1.0) -> None:
+        """Manual exposure, as a UVC camera takes it (clamped to the sensor's limits); ``exposure_s``
+        of 0 hands the exposure back to the camera's auto exposure."""
+        if exposure_s < 0.0 or gain <= 0.0:
+            raise ValueError(f"exposure: {exposure_s} s at gain {gain} is not an exposure")
+        c = self.imaging
+        if exposure_s == 0.0:
+            self._manual = None
+            return
+        self._manual = (
+            float(np.clip(exposure_s, c.min_exposure_s, c.max_exposure_s)),
+            float(np.clip(gain, 1.0, c.max_gain)),
+        )
 
     def set_lighting(self, lighting: Lighting) -> None:
         """The light changes over the day; frames from now on see ``lighting``."""
@@ -731,6 +748,8 @@ class DockingCamera:
             width=self.intrinsics.width_px,
             height=self.intrinsics.height_px,
             intrinsics_id=self.intrinsics.intrinsics_id,
+            exposure_s=self.last_exposure.exposure_s if self.last_exposure else 0.0,
+            gain=self.last_exposure.gain if self.last_exposure else 0.0,
         )
 
     def luminance(self, pose: Pose2) -> np.ndarray:
@@ -740,7 +759,7 @@ class DockingCamera:
     def render(self, pose: Pose2, linear_mps: float = 0.0, angular_radps: float = 0.0) -> np.ndarray:
         """The 8-bit grey image before JPEG (for tests and plots)."""
         lum = self._luminance(self.world_from_camera(pose))
-        exposure_s, gain = self._auto_exposure(lum)
+        exposure_s, gain = self._manual or self._auto_exposure(lum)
         subframes = self._subframe_count(pose, linear_mps, angular_radps, exposure_s)
         if subframes > 1:
             # The shutter is open from -t/2 to +t/2 around the stamp; average what it sees meanwhile.
@@ -776,10 +795,25 @@ class DockingCamera:
         return exposure_s, gain
 
     def _subframe_count(self, pose: Pose2, linear_mps: float, angular_radps: float, exposure_s: float) -> int:
-        cam = self.world_from_camera(pose)[:3, 3]
-        marker = self.scene.world_from_marker()[:3, 3]
-        distance_m = max(float(np.linalg.norm(marker - cam)), 0.1)
-        blur_px = self.intrinsics.fx_px * exposure_s * (abs(angular_radps) + abs(linear_mps) / distance_m)
+        """Enough sub-frames that the marker's image moves at most 0.75 px between two of them.
+
+        The smear is measured where the detector looks: the marker's corners, projected at the opening
+        and the closing of the shutter. (Driving straight at the marker barely moves its image, only
+        scales it; the background at the frame's edges may then be under-sampled, which no detector
+        reads.)"""
+        if linear_mps == 0.0 and angular_radps == 0.0:
+            return 1
+        corners = self._renderer.roi_corners
+        px = []
+        for dt in (-0.5 * exposure_s, 0.5 * exposure_s):
+            camera_from_world = np.linalg.inv(
+                self.world_from_camera(_moved(pose, linear_mps, angular_radps, dt))
+            )
+            pts = (camera_from_world[:3, :3] @ corners.T).T + camera_from_world[:3, 3]
+            if np.any(pts[:, 2] < 0.05):
+                return self.imaging.max_blur_subframes
+            px.append(self.intrinsics.project(pts))
+        blur_px = float(np.max(np.linalg.norm(px[1] - px[0], axis=1)))
         return int(np.clip(math.ceil(blur_px / 0.75), 1, self.imaging.max_blur_subframes))
 
     def _expose(self, lum: np.ndarray, exposure_s: float, gain: float) -> np.ndarray:

@@ -2,6 +2,8 @@
 
 - :mod:`.markers`: ArUco/AprilTag detection and marker pose (``solvePnP`` IPPE_SQUARE; the seed's
   older single-marker estimate as a comparison), reduced to the plane.
+- :mod:`.edges`: the marker's corners refitted from its four edges in linear light.
+- :mod:`.exposure`: the camera's exposure metered on the marker, so that its white does not clip.
 - :mod:`.calibration`: camera calibration from chessboard or ChArUco images.
 - :mod:`.amel`: the seed's AMEL block, an EKF fusing marker yaw with the IMU yaw rate, and the
   homogeneous transforms rebuilt from the fused yaw.

@@ -4,7 +4,9 @@ All geometry is in the marker's planar frame D (x out of the marker towards the 
 marker's x axis). The reference line is perpendicular to the marker, ``line_offset_m`` from its centre
 (35.5 mm in the seed), and the robot drives along it towards the marker (heading pi in D). The docking
 goal is the point of the line ``goal_distance_m`` from the marker plane, where the robot's reference
-point (its base origin) must arrive for the guide roller to enter the rail.
+point (its base origin) must arrive for the guide roller to enter the rail. There, being a differential
+drive, it turns on the spot onto the line's heading (beyond the seed: the pursuit's last heading error
+would otherwise stay in the arrival yaw).
 """
 
 from __future__ import annotations
@@ -21,28 +23,55 @@ class ControlConfig:
     goal_distance_m: float = 1.30
     lookahead_m: float = 0.30
     max_linear_mps: float = 0.625
+    """The seed's safety cap."""
+    cruise_mps: float = 0.25
+    """Speed along the line: the approach takes ~5 s of the 20 s, and every frame is sharp enough."""
     min_linear_mps: float = 0.03
-    max_angular_radps: float = 1.0
+    max_angular_radps: float = 0.15
+    """Turn rate cap: at 33 ms exposure (the camera's maximum, reached below ~100 lux) 0.15 rad/s smears
+    the image by 2.7 px, which the detector still reads; 1 rad/s smears 18 px and loses the marker."""
     decel_mps2: float = 0.2
     """Planned deceleration into the goal, below the base's own limit so that it can follow."""
     kp_linear_per_s: float = 1.2
     ki_linear_per_s2: float = 0.1
-    kp_angular_per_s: float = 3.5
-    ki_angular_per_s2: float = 0.3
+    kp_angular_per_s: float = 2.5
+    ki_angular_per_s2: float = 0.1
     integral_limit: float = 0.2
     arrive_tolerance_m: float = 0.002
+    align_tolerance_rad: float = 0.002
+    """At the goal the robot turns on the spot until its heading is within this of the line's."""
+    kp_align_per_s: float = 1.5
+    max_align_radps: float = 0.05
+    min_align_radps: float = 0.01
 
     def validate(self) -> None:
-        for name in ("goal_distance_m", "lookahead_m", "max_linear_mps", "max_angular_radps", "decel_mps2"):
+        for name in (
+            "goal_distance_m",
+            "lookahead_m",
+            "max_linear_mps",
+            "cruise_mps",
+            "max_angular_radps",
+            "decel_mps2",
+            "max_align_radps",
+        ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name}: must be positive")
         if not 0.0 <= self.min_linear_mps < self.max_linear_mps:
             raise ValueError("min_linear_mps: must be in [0, max_linear_mps)")
-        for name in ("kp_linear_per_s", "ki_linear_per_s2", "kp_angular_per_s", "ki_angular_per_s2"):
+        if self.cruise_mps > self.max_linear_mps:
+            raise ValueError("cruise_mps: must not exceed max_linear_mps")
+        for name in (
+            "kp_linear_per_s",
+            "ki_linear_per_s2",
+            "kp_angular_per_s",
+            "ki_angular_per_s2",
+            "kp_align_per_s",
+            "min_align_radps",
+        ):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: must be >= 0")
-        if self.arrive_tolerance_m < 0.0 or self.integral_limit < 0.0:
-            raise ValueError("arrive_tolerance_m and integral_limit: must be >= 0")
+        if self.arrive_tolerance_m < 0.0 or self.integral_limit < 0.0 or self.align_tolerance_rad < 0.0:
+            raise ValueError("arrive_tolerance_m, align_tolerance_rad and integral_limit: must be >= 0")
 
 
 def lookahead_intersections(
@@ -87,6 +116,7 @@ class PurePursuitPi:
         self.config = config
         self._int_heading = 0.0
         self._int_distance = 0.0
+        self._aligning = False
 
     def remaining_m(self, robot: Pose2) -> float:
         return robot.x_m - self.config.goal_distance_m
@@ -98,16 +128,31 @@ class PurePursuitPi:
     def step(self, robot: Pose2, dt_s: float) -> Command:
         c = self.config
         remaining = self.remaining_m(robot)
-        if remaining <= c.arrive_tolerance_m:
-            return Command(0.0, 0.0, True)
+        if remaining <= c.arrive_tolerance_m or self._aligning:
+            self._aligning = True
+            return self._align(robot)
         alpha = self.heading_error_rad(robot)
         self._int_heading = _clamp(self._int_heading + alpha * dt_s, c.integral_limit)
         self._int_distance = _clamp(self._int_distance + remaining * dt_s, c.integral_limit)
         v = c.kp_linear_per_s * remaining + c.ki_linear_per_s2 * self._int_distance
-        v = min(v, c.max_linear_mps, math.sqrt(2.0 * c.decel_mps2 * remaining))
+        v = min(v, c.cruise_mps, c.max_linear_mps, math.sqrt(2.0 * c.decel_mps2 * remaining))
+        w = _clamp(c.kp_angular_per_s * alpha + c.ki_angular_per_s2 * self._int_heading, c.max_angular_radps)
+        # Regulated pure pursuit: slow down where the path bends more than the turn-rate cap allows.
+        curvature = 2.0 * abs(math.sin(alpha)) / c.lookahead_m
+        if curvature > 1e-9:
+            v = min(v, c.max_angular_radps / curvature)
         v = max(v, c.min_linear_mps) * max(math.cos(alpha), 0.0)
-        w = c.kp_angular_per_s * alpha + c.ki_angular_per_s2 * self._int_heading
-        return Command(v, _clamp(w, c.max_angular_radps), False)
+        return Command(v, w, False)
+
+    def _align(self, robot: Pose2) -> Command:
+        """Turn on the spot onto the line's heading (pi in D): the base origin is the turning centre."""
+        c = self.config
+        err = float(wrap_angle(math.pi - robot.yaw_rad))
+        if abs(err) <= c.align_tolerance_rad:
+            return Command(0.0, 0.0, True)
+        w = _clamp(c.kp_align_per_s * err, c.max_align_radps)
+        w = math.copysign(max(abs(w), c.min_align_radps), err)
+        return Command(0.0, w, False)
 
 
 def _clamp(value: float, limit: float) -> float:

@@ -136,18 +136,33 @@ def homogeneous(pose: Pose2) -> np.ndarray:
 
 @dataclass
 class PoseFilterConfig:
-    """Noise of the motion model (odometry speed, IMU yaw rate) and floors of the marker measurement."""
+    """Noise of the motion model (odometry speed, IMU yaw rate) and of the marker measurement.
+
+    The marker's yaw error is mostly not noise but a bias that depends on where the marker falls on the
+    pixel grid and how it is lit (a few hundredths of a pixel at the corners are degrees of yaw at 2 m):
+    frames from nearly the same pose share it. So a yaw counts as one independent measurement of
+    ``yaw_bias_std_rad`` per ``yaw_decorrelation_m`` that the marker's image has moved (camera travel,
+    plus range × turn), and as a fraction of one in between.
+    """
 
     speed_noise_mps_per_sqrt_hz: float = 0.01
     slip_fraction: float = 0.02
     gyro_noise_radps_per_sqrt_hz: float = 0.0005
     gyro_bias_walk_radps_per_sqrt_s: float = 2e-5
     initial_bias_std_radps: float = 0.005
-    range_bias_fraction: float = 0.02
-    """Systematic range error of the marker (corner bias from blur and gamma, a few %), as a std floor."""
-    lateral_bias_fraction: float = 0.008
-    min_yaw_std_rad: float = math.radians(2.0)
-    """Floor of the marker yaw's std: its bias (1–4° off-axis) dwarfs the pixel noise."""
+    range_bias_fraction: float = 0.005
+    """Systematic range error of the marker after the edge fit (clipped whites, a few tenths of a %)."""
+    lateral_bias_fraction: float = 0.001
+    """The marker centre's bearing: a few hundredths of a pixel at 540 px focal length, with margin."""
+    yaw_bias_std_rad: float = math.radians(2.0)
+    """At ``yaw_bias_range_m``; it grows with the square of the range (the foreshortening that carries
+    the yaw shrinks with the range, the corner errors in metres grow with it), floored at
+    ``min_yaw_bias_std_rad``."""
+    yaw_bias_range_m: float = 2.0
+    min_yaw_bias_std_rad: float = math.radians(0.2)
+    yaw_decorrelation_m: float = 0.05
+    max_yaw_repeats: float = 25.0
+    """Cap on how many frames may share one yaw error (a robot standing still)."""
     gate_chi2: float = 16.3  # 3 degrees of freedom, p = 0.001
     reinit_after_rejections: int = 8
 
@@ -155,9 +170,19 @@ class PoseFilterConfig:
         for name in ("speed_noise_mps_per_sqrt_hz", "gyro_noise_radps_per_sqrt_hz", "initial_bias_std_radps"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name}: must be positive")
-        for name in ("range_bias_fraction", "lateral_bias_fraction", "min_yaw_std_rad", "gate_chi2"):
+        for name in (
+            "range_bias_fraction",
+            "lateral_bias_fraction",
+            "yaw_bias_std_rad",
+            "yaw_decorrelation_m",
+            "yaw_bias_range_m",
+            "min_yaw_bias_std_rad",
+            "gate_chi2",
+        ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name}: must be positive")
+        if self.max_yaw_repeats < 1.0:
+            raise ValueError("max_yaw_repeats: must be >= 1")
         if self.slip_fraction < 0.0 or self.gyro_bias_walk_radps_per_sqrt_s < 0.0:
             raise ValueError("slip_fraction and gyro_bias_walk_radps_per_sqrt_s: must be >= 0")
         if self.reinit_after_rejections < 1:
@@ -175,8 +200,10 @@ class PoseEkf:
     """State ``[x_m, y_m, yaw_rad, bias_radps]``: the robot base in the marker frame D and the gyro bias.
 
     Predicted with the wheel speed and the IMU yaw rate; updated with the marker's full planar pose in
-    the camera. The marker's translation is precise and its yaw is not; as the robot moves, the
-    changing bearing fixes the lateral offset by parallax, which the yaw-only AMEL cannot use.
+    the camera. The marker's translation is precise and its yaw is not: the heading relative to the
+    marker's normal (and with it the lateral offset at range) comes only from the marker's yaw, so the
+    filter averages yaws over the approach, each weighted by how far the view has changed since the
+    last (:class:`PoseFilterConfig`), with the gyro carrying the heading between them.
     """
 
     def __init__(self, config: PoseFilterConfig, mount: Pose2) -> None:
@@ -188,6 +215,7 @@ class PoseEkf:
         self.rejected_in_a_row = 0
         self.accepted = 0
         self.rejected = 0
+        self._last_fused: Pose2 | None = None
 
     @property
     def pose(self) -> Pose2:
@@ -203,6 +231,14 @@ class PoseEkf:
         self.p[3, 3] = self.config.initial_bias_std_radps**2
         self.initialised = True
         self.rejected_in_a_row = 0
+        self._last_fused = self.pose
+
+    def set_gyro_bias(self, bias_radps: float, std_radps: float) -> None:
+        """The gyro's bias as measured standing still (the mean rate while the wheels did not move)."""
+        self.x[3] = bias_radps
+        self.p[3, :] = 0.0
+        self.p[:, 3] = 0.0
+        self.p[3, 3] = std_radps**2
 
     def predict(self, dt_s: float, speed_mps: float, rate_radps: float) -> None:
         if not self.initialised or dt_s <= 0.0:
@@ -235,7 +271,7 @@ class PoseEkf:
         predicted = marker_seen_from_camera(self.x[:3], self.mount)
         nu = np.array([z.x_m, z.y_m, z.yaw_rad]) - predicted
         nu[2] = float(wrap_angle(nu[2]))
-        s = h @ self.p @ h.T + self._floored(cov, z.x_m)
+        s = h @ self.p @ h.T + self.measurement_cov(cov, z.x_m)
         return nu, h, s
 
     def mahalanobis2(self, z: Pose2, cov: np.ndarray) -> float:
@@ -245,7 +281,7 @@ class PoseEkf:
     def update(self, z: Pose2, cov: np.ndarray) -> bool:
         """Fuse one marker pose in the camera (with its 3×3 covariance); False if gated out."""
         if not self.initialised:
-            self.reset(z, self._floored(cov, z.x_m))
+            self.reset(z, self.measurement_cov(cov, z.x_m, repeats=1.0))
             self.accepted += 1
             return True
         nu, h, s = self.innovation(z, cov)
@@ -253,26 +289,45 @@ class PoseEkf:
             self.rejected += 1
             self.rejected_in_a_row += 1
             if self.rejected_in_a_row >= self.config.reinit_after_rejections:
-                self.reset(z, self._floored(cov, z.x_m))
+                self.reset(z, self.measurement_cov(cov, z.x_m, repeats=1.0))
             return False
+        r = self.measurement_cov(cov, z.x_m)
         k = self.p @ h.T @ np.linalg.inv(s)
         self.x = self.x + k @ nu
         self.x[2] = float(wrap_angle(self.x[2]))
         i_kh = np.eye(4) - k @ h
-        self.p = i_kh @ self.p @ i_kh.T + k @ self._floored(cov, z.x_m) @ k.T  # Joseph form
+        self.p = i_kh @ self.p @ i_kh.T + k @ r @ k.T  # Joseph form
         self.rejected_in_a_row = 0
         self.accepted += 1
+        self._last_fused = self.pose
         return True
 
-    def _floored(self, cov: np.ndarray, range_m: float) -> np.ndarray:
+    def measurement_cov(self, cov: np.ndarray, range_m: float, repeats: float | None = None) -> np.ndarray:
+        """The marker's covariance with the floors of its biases; the yaw's inflated by how many frames
+        share its error since the last fused one (``repeats``, from the motion, unless given)."""
         c = self.config
         range_m = max(range_m, 0.1)
+        if repeats is None:
+            repeats = self._yaw_repeats(range_m)
         floor = [
             (c.range_bias_fraction * range_m) ** 2,
             (c.lateral_bias_fraction * range_m) ** 2,
-            c.min_yaw_std_rad**2,
+            self.yaw_bias_std_rad(range_m) ** 2 * repeats,
         ]
         return cov + np.diag(floor)
+
+    def yaw_bias_std_rad(self, range_m: float) -> float:
+        c = self.config
+        return max(c.yaw_bias_std_rad * (range_m / c.yaw_bias_range_m) ** 2, c.min_yaw_bias_std_rad)
+
+    def _yaw_repeats(self, range_m: float) -> float:
+        c = self.config
+        if self._last_fused is None:
+            return 1.0
+        now, last = self.pose.compose(self.mount), self._last_fused.compose(self.mount)
+        moved_m = math.hypot(now.x_m - last.x_m, now.y_m - last.y_m)
+        moved_m += range_m * abs(float(wrap_angle(now.yaw_rad - last.yaw_rad)))
+        return float(np.clip(c.yaw_decorrelation_m / max(moved_m, 1e-6), 1.0, c.max_yaw_repeats))
 
 
 def _numeric_jacobian(fn, x: np.ndarray, step: float = 1e-6) -> np.ndarray:

@@ -25,6 +25,7 @@ from google.protobuf.message import Message
 
 from sextant.drivers.sim.camera import CameraIntrinsics
 from sextant.schemas import Alert, CameraFrame, Header, Imu, MissionStatus, VelocityCommand, WheelOdometry
+from sextant.schemas.control_pb2 import CameraExposure
 from sextant.schemas.records_pb2 import MISSION_STATE_DONE, MISSION_STATE_FAILED, SEVERITY_ERROR
 from sextant.services.bus.core import Output
 from sextant.services.docking.acb import ControlConfig, PurePursuitPi
@@ -36,6 +37,7 @@ from sextant.services.docking.amel import (
     rebuilt,
     robot_in_marker,
 )
+from sextant.services.docking.exposure import ExposureConfig, MarkerExposure
 from sextant.services.docking.markers import (
     MarkerDetectorConfig,
     MarkerObservation,
@@ -74,6 +76,7 @@ class DockingConfig:
     yaw_filter: YawFilterConfig = field(default_factory=YawFilterConfig)
     pose_filter: PoseFilterConfig = field(default_factory=PoseFilterConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
+    exposure: ExposureConfig = field(default_factory=ExposureConfig)
     mount: MountConfig = field(default_factory=MountConfig)
     max_duration_s: float = 20.0
     marker_lost_timeout_s: float = 0.5
@@ -83,8 +86,9 @@ class DockingConfig:
     handover_yaw_deg: float = 20.0
     """Hand-over window as estimated: the seed's ±100 mm / ±10° plus the marker's yaw bias at 2 m
     (a few degrees, i.e. up to ~200 mm of apparent lateral offset)."""
-    handover_frames: int = 10
-    """Frames averaged, standing still, before the hand-over check and the first move."""
+    handover_frames: int = 25
+    """Frames fused, standing still, before the hand-over check and the first move; meanwhile the
+    mean IMU rate measures the gyro's bias."""
 
     def validate(self) -> None:
         if self.fusion not in FUSIONS:
@@ -100,6 +104,7 @@ class DockingConfig:
         self.yaw_filter.validate()
         self.pose_filter.validate()
         self.control.validate()
+        self.exposure.validate()
 
     def intrinsics(self) -> CameraIntrinsics:
         return (
@@ -142,12 +147,15 @@ class DockingCore:
         self.ekf = YawEkf(config.yaw_filter)
         self.pose_ekf = PoseEkf(config.pose_filter, self._mount)
         self.controller = PurePursuitPi(config.control)
+        self.exposure = MarkerExposure(config.exposure)
         self.phase = Phase.IDLE
         self.trace: list[FrameTrace] = []
         self.result: dict | None = None
         self._ekf_stamp_ns: int | None = None
         self._rate_radps = 0.0
         self._linear_mps = 0.0
+        self._odom_angular_radps = 0.0
+        self._still_rates: list[float] = []
         self._robot: Pose2 | None = None
         self._robot_stamp_ns = 0
         self._start_ns = 0
@@ -165,6 +173,7 @@ class DockingCore:
             return self._on_imu(msg)
         if isinstance(msg, WheelOdometry):
             self._linear_mps = float(msg.linear_mps)
+            self._odom_angular_radps = float(msg.angular_radps)
             return []
         if isinstance(msg, CameraFrame):
             return self._on_frame(msg)
@@ -176,6 +185,9 @@ class DockingCore:
         stamp = int(msg.header.stamp_ns)
         self._predict_to(stamp)
         self._rate_radps = float(msg.angular_velocity_z_radps)
+        wheels_still = self._linear_mps == 0.0 and self._odom_angular_radps == 0.0
+        if self.phase in (Phase.IDLE, Phase.ACQUIRING) and wheels_still:
+            self._still_rates.append(self._rate_radps)
         if self.phase == Phase.BACKING_OFF and stamp >= self._backoff_until_ns:
             self.phase = Phase.FAILED
             return self._record_trace(stamp, None, None, [self._cmd(stamp, 0.0, 0.0)])
@@ -192,13 +204,15 @@ class DockingCore:
             return []
         if self.phase == Phase.BACKING_OFF:
             return self._backing_off(stamp)
-        obs = self._observe(msg)
+        image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+        obs = self._observe(image)
+        exposure = self._meter(image, obs, msg, stamp)
         if obs is None and self.phase == Phase.IDLE:
-            return []
+            return exposure
         if self.phase == Phase.IDLE:
             self.phase, self._start_ns = Phase.ACQUIRING, stamp
         raw, fused = self._fuse(obs, stamp)
-        return self._control(stamp, raw, fused)
+        return exposure + self._control(stamp, raw, fused)
 
     # -- estimation -----------------------------------------------------------------------------------
 
@@ -209,12 +223,27 @@ class DockingCore:
             self.pose_ekf.predict(dt, self._linear_mps, self._rate_radps)
         self._ekf_stamp_ns = max(stamp_ns, self._ekf_stamp_ns or stamp_ns)
 
-    def _observe(self, msg: CameraFrame) -> MarkerObservation | None:
-        image = cv2.imdecode(np.frombuffer(msg.data, np.uint8), cv2.IMREAD_GRAYSCALE)
+    def _observe(self, image: np.ndarray | None) -> MarkerObservation | None:
         if image is None:
             return None
-        found = self.estimator.detect(image)
+        found = self.estimator.track(image)
         return found[0] if found else None
+
+    def _meter(
+        self, image: np.ndarray | None, obs: MarkerObservation | None, msg: CameraFrame, stamp: int
+    ) -> list[Output]:
+        """The exposure metered on the marker (:mod:`.exposure`), when it should change."""
+        if image is None or obs is None:
+            return []
+        wanted = self.exposure.next_exposure(image, obs.corners_px, msg.exposure_s, msg.gain)
+        if wanted is None:
+            return []
+        return [
+            Output(
+                "camera_exposure",
+                CameraExposure(header=self._header(stamp), exposure_s=wanted[0], gain=wanted[1]),
+            )
+        ]
 
     def _fuse(self, obs: MarkerObservation | None, stamp_ns: int) -> tuple[Pose2 | None, Pose2 | None]:
         """Raw and fused marker pose in the camera; updates the robot pose in the marker frame."""
@@ -303,6 +332,10 @@ class DockingCore:
             text = f"outside the hand-over window: {lateral * 1e3:+.0f} mm, {math.degrees(yaw_err):+.1f} deg"
             return self._abort(stamp, "docking.outside_handover", text, back_off=False)
         self.phase = Phase.DOCKING
+        rates = self._still_rates[-500:]
+        if len(rates) >= 20:
+            std = float(np.std(rates)) / math.sqrt(len(rates))
+            self.pose_ekf.set_gyro_bias(float(np.mean(rates)), max(std, 1e-5))
         return [self._cmd(stamp, 0.0, 0.0)]
 
     def _backing_off(self, stamp: int) -> list[Output]:

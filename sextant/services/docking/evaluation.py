@@ -19,19 +19,33 @@ from dataclasses import asdict
 import numpy as np
 
 from sextant.drivers.sim.camera import DockingCamera, DockingSceneConfig, MarkerConfig, lighting_for_lux
+from sextant.drivers.sim.inertial import ImuConfig
+from sextant.errors import CommandError
+from sextant.eval.rf import git_commit
 from sextant.services.docking.core import DockingConfig
 from sextant.services.docking.markers import MarkerDetectorConfig, MarkerPoseEstimator
-from sextant.services.docking.simulation import Scenario, d_to_world, run_docking
+from sextant.services.docking.simulation import DOCKING_ROBOT, Scenario, d_to_world, run_docking
 from sextant.world.geometry import Pose2
 
 HELP = "simulated dockings from the hand-over envelope over 7-90 lux (seed 003)"
 SEED_STARTS = [(-0.1, -10.0), (0.0, 0.0), (0.1, 10.0)]
+VARIANTS = {
+    "sextant": ("pose", "ippe_square"),
+    "seed_amel": ("amel", "legacy"),
+    "seed_raw_aruco": ("raw", "legacy"),
+}
+"""Name -> (fusion, pose method): Sextant's, the seed's AMEL, the seed's raw-ArUco baseline."""
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--runs", type=int, default=9, help="runs (the first 9 are the seed's start points)")
     parser.add_argument("--seed", type=int, default=1000)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument(
+        "--variants",
+        default=",".join(VARIANTS),
+        help=f"comma-separated of {', '.join(VARIANTS)} (default: all, side by side)",
+    )
     parser.add_argument("--json", help="write the metrics here")
 
 
@@ -64,7 +78,7 @@ def _one(args: tuple[Scenario, str, str]) -> dict:
         "along_mm": round(r.along_mm, 2),
         "lateral_mm": round(r.lateral_mm, 2),
         "yaw_deg": round(r.yaw_deg, 3),
-        "success": r.success,
+        "success": bool(r.success),
     }
 
 
@@ -91,11 +105,13 @@ def summarise(rows: list[dict]) -> dict:
 def run(args: argparse.Namespace) -> int:
     t0 = time.time()
     cases = scenarios(args.runs, args.seed)
-    variants = {
-        "sextant": ("pose", "ippe_square"),
-        "seed_amel": ("amel", "legacy"),
-        "seed_raw_aruco": ("raw", "legacy"),
-    }
+    names = [v.strip() for v in args.variants.split(",") if v.strip()]
+    unknown = [v for v in names if v not in VARIANTS]
+    if unknown or "sextant" not in names:
+        raise CommandError(
+            f"--variants: {', '.join(unknown) or 'sextant missing'}; known: {', '.join(VARIANTS)}"
+        )
+    variants = {name: VARIANTS[name] for name in names}
     result: dict = {}
     with ProcessPoolExecutor(args.workers) as pool:
         for name, (fusion, method) in variants.items():
@@ -117,7 +133,15 @@ def run(args: argparse.Namespace) -> int:
     )
     result["conditions"] = {
         "seeds": [s.seed for s in cases],
+        "variants": list(variants),
+        "git_commit": git_commit(),
+        "git_dirty": "not checked (uncommitted changes are possible)",
         "imaging": asdict(cases[0].imaging),
+        "imu": asdict(ImuConfig()),
+        "robot": asdict(DOCKING_ROBOT),
+        "docking": asdict(DockingConfig()),
+        "camera_exposure": "metered on the marker by the docking core (sextant variant and baselines alike)",
+        "lux_regimes": "below 20 lux a soft shadow across the marker; above 60 lux a lamp behind the camera",
         "lux_range": [7.0, 90.0],
         "success_window": "|along|,|lateral| <= 50 mm, |yaw| <= 6 deg, arrived within 20 s",
         "pos_std_mm": "max over along-track and lateral std of the arrival error",

@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from sextant.drivers.sim.camera import CameraIntrinsics, marker_corners_m
+from sextant.services.docking.edges import TRANSFERS, refine_corners
 from sextant.world.geometry import Pose2, wrap_angle
 
 CORNER_REFINEMENTS = {
@@ -46,9 +47,18 @@ class MarkerDetectorConfig:
     code_size_m: float = 0.15
     """Side of the black code square (the marker length of pose estimation), without the white margin."""
     corner_refinement: str = "subpix"
+    """OpenCV's refinement of the detected corners (the starting point of ``edge_refinement``)."""
+    edge_refinement: bool = True
+    """Refit the corners from the four edges in linear light (:mod:`.edges`); off for the legacy method."""
+    transfer: str = "srgb"
+    """The camera's output encoding, undone before the edge fit: ``srgb`` (web cameras) or ``linear``."""
     pose_method: str = "ippe_square"
     pixel_noise_px: float = 0.05
     """Assumed corner noise, the floor of the per-frame estimate used for the yaw's uncertainty."""
+    min_marker_distance_rate: float = 0.0
+    """OpenCV's ``minMarkerDistanceRate``. Its default (0.125 of the perimeter) makes the detector drop
+    one of two nested candidates whose corners are close: a 3 cm white margin on a dark shutter puts
+    the margin's outer contour 15 px from the code's at 2 m, and the code was dropped in most frames."""
     parameters: dict[str, float] = field(default_factory=dict)
 
     def validate(self) -> None:
@@ -58,8 +68,12 @@ class MarkerDetectorConfig:
             raise ValueError("code_size_m: must be positive")
         if self.corner_refinement not in CORNER_REFINEMENTS:
             raise ValueError(f"corner_refinement: one of {', '.join(CORNER_REFINEMENTS)}")
+        if self.transfer not in TRANSFERS:
+            raise ValueError(f"transfer: one of {', '.join(TRANSFERS)}")
         if self.pixel_noise_px <= 0.0:
             raise ValueError("pixel_noise_px: must be positive")
+        if self.min_marker_distance_rate < 0.0:
+            raise ValueError("min_marker_distance_rate: must be >= 0")
         if self.pose_method not in POSE_METHODS:
             raise ValueError(f"pose_method: one of {', '.join(POSE_METHODS)}")
         probe = cv2.aruco.DetectorParameters()
@@ -97,6 +111,7 @@ class MarkerObservation:
 def make_detector(config: MarkerDetectorConfig) -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = CORNER_REFINEMENTS[config.corner_refinement]
+    params.minMarkerDistanceRate = config.min_marker_distance_rate
     for name, value in config.parameters.items():
         current = getattr(params, name)
         setattr(params, name, type(current)(value))
@@ -137,49 +152,98 @@ class MarkerPoseEstimator:
         self._object_m = marker_corners_m(config.code_size_m)
         self._k = intrinsics.camera_matrix()
         self._d = intrinsics.dist_coeffs()
+        self._cells = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.dictionary)).markerSize + 2
+        self._last_corners: np.ndarray | None = None
 
     def detect(self, image: np.ndarray, method: str | None = None) -> list[MarkerObservation]:
         """Every marker found (only the configured id unless it is -1), best first."""
+        return self._detect(image, method or self.config.pose_method, (0, 0, image.shape[1], image.shape[0]))
+
+    def track(self, image: np.ndarray, method: str | None = None) -> list[MarkerObservation]:
+        """Like :meth:`detect`, but searching first around where the marker was in the last frame
+        (a twentieth of the pixels at 2 m), then the whole frame."""
         method = method or self.config.pose_method
+        if self._last_corners is not None:
+            found = self._detect(image, method, _roi(self._last_corners, image.shape, 2.2))
+            if found:
+                self._last_corners = found[0].corners_px
+                return found
+        found = self.detect(image, method)
+        self._last_corners = found[0].corners_px if found else None
+        return found
+
+    def _detect(
+        self, image: np.ndarray, method: str, roi: tuple[int, int, int, int]
+    ) -> list[MarkerObservation]:
+        x0, y0, x1, y1 = roi
         detector = self._legacy_detector if method == "legacy" else self._detector
-        corners, ids, _ = detector.detectMarkers(image)
+        corners, ids, _ = detector.detectMarkers(image[y0:y1, x0:x1])
         if ids is None:
             return []
+        refine = method != "legacy" and self.config.edge_refinement
         out = []
+        seen: set[int] = set()
         for c, marker_id in zip(corners, ids.ravel(), strict=True):
             if self.config.marker_id >= 0 and int(marker_id) != self.config.marker_id:
                 continue
-            obs = self.estimate(np.asarray(c, float).reshape(4, 2), int(marker_id), method)
+            if int(marker_id) in seen:
+                continue  # the same marker found twice (its nested contours), the first is kept
+            seen.add(int(marker_id))
+            corners_px, corner_std_px = np.asarray(c, float).reshape(4, 2) + np.array([x0, y0]), None
+            if refine:
+                edges = refine_corners(image, self.config.transfer, corners_px, self._cells, self._k, self._d)
+                if edges is not None:
+                    corners_px, corner_std_px = edges.corners_px, edges.corner_std_px
+            obs = self.estimate(corners_px, int(marker_id), method, corner_std_px)
             if obs is not None:
                 out.append(obs)
         return sorted(out, key=lambda o: o.pose.reprojection_px)
 
-    def estimate(self, corners_px: np.ndarray, marker_id: int, method: str) -> MarkerObservation | None:
+    def estimate(
+        self, corners_px: np.ndarray, marker_id: int, method: str, corner_std_px: float | None = None
+    ) -> MarkerObservation | None:
+        """Pose from four corners; ``corner_std_px``: their noise if known (the edge fit's scatter)."""
+        noise_px = max(self.config.pixel_noise_px, corner_std_px or 0.0)
         if method == "legacy":
             ok, rvec, tvec = cv2.solvePnP(self._object_m, corners_px, self._k, self._d)
             if not ok:
                 return None
-            return MarkerObservation(marker_id, corners_px, self._pose(rvec, tvec, corners_px), None)
+            pose = self._pose(rvec, tvec, corners_px, noise_px)
+            return MarkerObservation(marker_id, corners_px, pose, None)
         n, rvecs, tvecs, errors = cv2.solvePnPGeneric(
             self._object_m, corners_px, self._k, self._d, flags=cv2.SOLVEPNP_IPPE_SQUARE
         )
         if n == 0:
             return None
-        poses = [self._pose(rvecs[i], tvecs[i], corners_px, float(errors[i][0])) for i in range(n)]
+        poses = [self._pose(rvecs[i], tvecs[i], corners_px, noise_px, float(errors[i][0])) for i in range(n)]
         return MarkerObservation(marker_id, corners_px, poses[0], poses[1] if n > 1 else None)
 
     def _pose(
-        self, rvec: np.ndarray, tvec: np.ndarray, corners_px: np.ndarray, error_px: float | None = None
+        self,
+        rvec: np.ndarray,
+        tvec: np.ndarray,
+        corners_px: np.ndarray,
+        noise_px: float,
+        error_px: float | None = None,
     ) -> PlanarPose:
         rvec, tvec = np.asarray(rvec, float).reshape(3), np.asarray(tvec, float).reshape(3)
         projected, jacobian = cv2.projectPoints(self._object_m, rvec, tvec, self._k, self._d)
         if error_px is None:
             error_px = float(np.sqrt(np.mean(np.sum((projected.reshape(4, 2) - corners_px) ** 2, axis=1))))
         # 8 residuals, 6 parameters: the RMS underestimates the noise by sqrt(8 / 2).
-        sigma_px = max(self.config.pixel_noise_px, 2.0 * error_px)
+        sigma_px = max(noise_px, 2.0 * error_px)
         cov = _planar_cov(rvec, tvec, jacobian[:, :6], sigma_px)
         planar = planar_from_rt(rvec, tvec)
         return PlanarPose(rvec, tvec, error_px, planar, math.sqrt(cov[2, 2]), cov)
+
+
+def _roi(corners_px: np.ndarray, shape: tuple[int, ...], grow: float) -> tuple[int, int, int, int]:
+    """Pixel box (x0, y0, x1, y1) around corners grown by ``grow`` about their centre, in the image."""
+    centre = corners_px.mean(axis=0)
+    grown = centre + grow * (corners_px - centre)
+    x0, y0 = np.floor(grown.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(grown.max(axis=0)).astype(int) + 1
+    return max(int(x0), 0), max(int(y0), 0), min(int(x1), shape[1]), min(int(y1), shape[0])
 
 
 def _planar_cov(rvec: np.ndarray, tvec: np.ndarray, jacobian: np.ndarray, sigma_px: float) -> np.ndarray:

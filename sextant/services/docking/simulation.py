@@ -158,6 +158,8 @@ def run_docking(s: Scenario, config: DockingConfig, intrinsics: CameraIntrinsics
     for key, msg in LockstepRunner([core]).run(world.messages(steps)):
         if key.endswith("/cmd_vel"):
             world.pending_cmd = msg  # type: ignore[assignment]
+        if key.endswith("/camera_exposure"):
+            world.camera.set_exposure(msg.exposure_s, msg.gain)  # type: ignore[attr-defined]
         if core.phase in (Phase.DONE, Phase.FAILED):
             rest_steps += 1 if key.endswith("/cmd_vel") or rest_steps else 0
         if (
