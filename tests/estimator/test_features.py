@@ -119,3 +119,32 @@ def test_leaned_tube_points_in_front_of_the_pillar_are_cut_off_by_the_icp_gate()
     (clean,) = measure(extractor([p]), [p], pose)
     (robust,) = measure(extractor([p]), [p, tube], pose)
     assert robust.points < clean.points  # the tube's points are not the pillar's
+
+
+def test_a_far_pillar_with_a_hidden_edge_gives_no_bearing():
+    p = pillar(45.0, 1.0, "rounded")
+    pose = Pose2(0.0, 0.0, 0.0)
+    (seen,) = measure(extractor([p], bearing_edge_check=True), [p], pose, **EXACT)
+    assert isinstance(seen, BearingMeasurement)
+    # A screen at 30 m hides the pillar's lower edge (the silhouette spans ~0.014-0.030 rad): the mean
+    # angle of what is left would be biased, so the pillar gives no bearing at all.
+    screen = wall(30.0, -1.0, 30.0, 0.5)
+    ms = measure(extractor([p], bearing_edge_check=True), [p, screen], pose, **EXACT)
+    assert not [m for m in ms if isinstance(m, BearingMeasurement)]
+    ms = measure(extractor([p]), [p, screen], pose, **EXACT)  # off (the default): the biased bearing
+    assert [m for m in ms if isinstance(m, BearingMeasurement)]
+
+
+def test_a_far_bearing_is_as_precise_as_the_beam_grid_allows():
+    p = pillar(35.0, 2.0, "flats")
+    errors, sigmas = [], []
+    for k in range(40):
+        pose = Pose2(0.0, 0.02 * k, 0.0011 * k)  # the beam grid falls differently on the silhouette
+        ms = [m for m in measure(extractor([p]), [p], pose, seed=k) if isinstance(m, BearingMeasurement)]
+        if ms:
+            errors.append(ms[0].error(vec(pose))[0][0])
+            sigmas.append(ms[0].sigma_rad)
+    assert len(errors) > 30
+    spacing = math.radians(0.5)
+    assert float(np.std(errors)) < 0.5 * spacing  # a beam spacing, uniformly: spacing / sqrt(12)
+    assert float(np.std(errors)) < 1.2 * float(np.mean(sigmas))  # the stated sigma covers it

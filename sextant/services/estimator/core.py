@@ -8,7 +8,9 @@ The graph, one pose per scan, is built in named steps as in gtsam's examples:
    Huber kernels), each first put to a chi-square test against the predicted pose. Besides the pose,
    each factor is on the laser's range bias ``C(0)`` (walls, pillars, sticks) and on the CAD shift
    ``S(i)`` of the map entity it sees (``cad_shift_variables``): errors that are the same on every
-   scan are estimated once instead of being averaged as if they were noise;
+   scan are estimated once instead of being averaged as if they were noise. Errors that repeat from scan
+   to scan but belong to no variable (a far pillar's silhouette quantisation, the beam model's
+   residual) are counted once per ``decorrelation_m`` of travel per entity (``ViewWeights``);
 4. ``_optimise``: an incremental fixed-lag smoother update (iSAM2 underneath, bounded memory),
    then the newest pose and its marginal covariance.
 
@@ -19,6 +21,7 @@ odometry since. Status: localised, uncertain (position sigma over ``uncertain_si
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -32,7 +35,12 @@ from sextant.schemas import Header, InitialPose, LaserScan, PoseEstimate, PoseSt
 from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
 from sextant.services.estimator import factors as fx
-from sextant.services.estimator.features import FeatureConfig, FeatureExtractor, Measurement
+from sextant.services.estimator.features import (
+    BearingMeasurement,
+    FeatureConfig,
+    FeatureExtractor,
+    Measurement,
+)
 from sextant.services.estimator.laser import Mount, OdomTrack, relative_poses, scan_beams
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.world.geometry import wrap_angle
@@ -81,6 +89,17 @@ class EstimatorConfig:
     measures what it gains."""
     landmark_memory_s: float = 10.0
     """A CAD-shift variable is kept (not marginalised) this long after its entity was last seen."""
+    decorrelation_m: float = 0.0
+    """Errors that do not change from scan to scan (silhouette quantisation, the beam model's residual,
+    the CAD error) are counted once per this much travel of the laser per map entity: a scan's
+    measurement of an entity seen from almost the same place is down-weighted (0 disables).
+
+    Off by default: at 0.5 m it cut the error on dev seeds 7, 8 (mean 18.6 -> 16.2 mm, std 16.6 ->
+    12.5 mm), but in both runs tried with it on (with the bearing edge check, or with tighter bearing
+    sigmas) the estimate diverged along the first row of seed 1001; not understood yet."""
+    decorrelation_rad: float = 0.01
+    """... or per this much turn (the beam grid moves over a far pillar by a spacing per 0.5 deg)."""
+    min_view_weight: float = 0.02
 
     def validate(self) -> None:
         for name in ("lag_s", "odom_sigma_per_m", "odom_sigma_per_rad", "odom_sigma_floor_m"):
@@ -90,6 +109,10 @@ class EstimatorConfig:
             raise ValueError("uncertain_sigma_m must be positive and below lost_sigma_m")
         if not self.lost_after_s > 0:
             raise ValueError("lost_after_s: must be positive")
+        if self.decorrelation_m < 0 or self.decorrelation_rad <= 0:
+            raise ValueError("decorrelation_m must be >= 0 and decorrelation_rad positive")
+        if not 0 < self.min_view_weight <= 1:
+            raise ValueError(f"min_view_weight: must be in (0, 1], got {self.min_view_weight}")
 
     def __post_init__(self) -> None:
         self.validate()
@@ -220,6 +243,9 @@ class EstimatorCore:
         self._init: InitialPose | None = None
         self._last: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None  # stamp, odom, pose, cov
         self._last_feature_ns: int | None = None
+        self._views = ViewWeights(
+            self.config.decorrelation_m, self.config.decorrelation_rad, self.config.min_view_weight
+        )
         self._seq = 0
         self._stamp_ns = 0
         self.reports: list[ScanReport] = []
@@ -352,11 +378,13 @@ class EstimatorCore:
         graph = self._graph
         t = graph.time_s(self._stamp_ns)
         shifts = self.config.cad_shift_variables
+        laser = _compose(pred, np.array([self.config.mount_x_m, self.config.mount_y_m, 0.0]))
         for m in self.extractor.extract(beams, pred, pos_sigma, yaw_sigma):
             shift = graph.shift(m.feature, t) if shifts else fx.NO_SHIFT
             if self.config.robust and not _passes(m, pred, pred_cov, graph.bias, shift):
                 report.rejected += 1
                 continue
+            m = self._views.weigh(m, laser)
             shift_key = graph.shift_key(m.feature, t) if shifts else None
             factors.add(m.factor(X(graph.key), graph.bias_key, shift_key))
             report.measurements += 1
@@ -406,6 +434,42 @@ class EstimatorCore:
         if sigma > self.config.uncertain_sigma_m:
             return PoseStatus.POSE_STATUS_UNCERTAIN
         return PoseStatus.POSE_STATUS_LOCALISED
+
+
+class ViewWeights:
+    """How much new information a measurement of a map entity brings, given where it was last seen from.
+
+    Much of a feature's error is the same on consecutive scans (which beams clip a far pillar's
+    silhouette, the beam model's residual on a face, the entity's CAD error): a smoother that takes
+    every scan as independent averages it away and ends up confidently wrong. A measurement's
+    covariance is divided by w = (laser travel / ``per_m`` + turn / ``per_rad``) since the entity's
+    previous measurement, clipped to [``floor``, 1], so a stretch of travel contributes about as
+    many independent measurements as it spans decorrelation lengths. ``per_m`` 0: every scan counts.
+    """
+
+    def __init__(self, per_m: float, per_rad: float, floor: float) -> None:
+        self.per_m, self.per_rad, self.floor = per_m, per_rad, floor
+        self._seen: dict[tuple[str, int], np.ndarray] = {}
+
+    def weight(self, entity: tuple[str, int], laser: np.ndarray) -> float:
+        """The weight of a measurement of ``entity`` from the laser pose (x, y, yaw) now."""
+        last = self._seen.get(entity)
+        self._seen[entity] = laser
+        if self.per_m <= 0 or last is None:
+            return 1.0
+        moved = math.hypot(laser[0] - last[0], laser[1] - last[1]) / self.per_m
+        turned = abs(float(wrap_angle(laser[2] - last[2]))) / self.per_rad
+        return float(np.clip(moved + turned, self.floor, 1.0))
+
+    def weigh(self, m: Measurement, laser: np.ndarray) -> Measurement:
+        """``m`` with its covariance divided by its weight."""
+        entity = ("map", m.feature) if m.feature >= 0 else (type(m).__name__, getattr(m, "ident", -1))
+        w = self.weight(entity, laser)
+        if w >= 1.0:
+            return m
+        if isinstance(m, BearingMeasurement):
+            return dataclasses.replace(m, sigma_rad=m.sigma_rad / math.sqrt(w))
+        return dataclasses.replace(m, cov=m.cov / w)
 
 
 def _passes(

@@ -40,6 +40,7 @@ PERPENDICULAR_LIMIT_RAD = math.radians(15.0)
 SAMPLE_STEP_M = 0.02  # pillar outlines are sampled this finely for ICP
 POINT_SIGMA_M = 0.0105  # LMS 291: 10 mm noise, 10 mm quantisation
 STICK_RADIUS_M = 0.015
+EDGE_CLEARANCE_M = 0.5  # a beam beside a far pillar that reads nearer than this behind it hides an edge
 
 
 @dataclass(frozen=True)
@@ -61,6 +62,7 @@ class FeatureConfig:
         False  # True: the graph estimates each entity's CAD shift: no map floor per scan
     )
     range_bias_variable: bool = True  # the graph estimates the laser's range bias: only its residual here
+    bearing_edge_check: bool = False  # no bearing from a silhouette with a hidden edge (experimental)
 
 
 @dataclass(frozen=True)
@@ -214,6 +216,8 @@ class FeatureExtractor:
 
         pts_r = beams.points()
         self._tree = cKDTree(pts_r)
+        self._range_of = dict(zip(beams.index.tolist(), beams.range_m.tolist(), strict=True))
+        self._beam_count = beams.beam_count
         R = _rot(pose[2])
         pts_w = pts_r @ R.T + pose[:2]
         used = np.zeros(len(beams), bool)
@@ -309,8 +313,9 @@ class FeatureExtractor:
                 continue
             m = self._pillar_measurement(int(k), near, beams, pts_r, pose, origin, g)
             if m is not None:
-                used[m[1]] = True
-                out.append(m[0])
+                used[m[1]] = True  # a pillar's points (a hidden-edge one's too) are no other feature's
+                if m[0] is not None:
+                    out.append(m[0])
         return out
 
     def _pillar_measurement(
@@ -389,7 +394,13 @@ class FeatureExtractor:
     def _pillar_bearing(
         self, k: int, near: np.ndarray, beams: Beams, q: np.ndarray, centre_r: np.ndarray, origin: np.ndarray
     ) -> BearingMeasurement | None:
-        if not q.shape[0]:
+        """The mean bearing of a far pillar's points.
+
+        The uncertainty is the silhouette's extent (with the beam cone) over the points, a floor and
+        the CAD error. With ``bearing_edge_check`` a silhouette with an edge hidden (something nearer
+        beside it, the end of the field of view), whose mean is biased, is not used.
+        """
+        if not q.shape[0] or (self.config.bearing_edge_check and not self._edges_free(near, beams)):
             return None
         rel = q - origin
         a = np.arctan2(rel[:, 1], rel[:, 0])
@@ -405,6 +416,17 @@ class FeatureExtractor:
         point = self.model.pillar_centres_m[k]
         feature = self.model.pillars[k].index
         return BearingMeasurement(k, point, origin, float(z), sigma, int(near.size), feature=feature)
+
+    def _edges_free(self, near: np.ndarray, beams: Beams) -> bool:
+        """Both beams beside the silhouette exist in the scan and read well beyond it (or nothing)."""
+        first, last = int(beams.index[near].min()), int(beams.index[near].max())
+        r = float(beams.range_m[near].max())
+        for b in (first - 1, last + 1):
+            if b < 0 or (self._beam_count and b >= self._beam_count):
+                return False
+            if self._range_of.get(b, math.inf) < r + EDGE_CLEARANCE_M:
+                return False
+        return True
 
     # --- sticks
     def _sticks(

@@ -82,7 +82,8 @@ class Beams:
     """Valid beams of one scan in the robot frame at the scan's stamp.
 
     ``origin_m`` (n, 2): where the laser was at the beam's time; ``angle_rad``: the beam direction;
-    ``range_m``; ``index``: the beam's number in the scan; ``half_width_rad``: half the beam cone.
+    ``range_m``; ``index``: the beam's number in the scan; ``half_width_rad``: half the beam cone;
+    ``beam_count`` and ``spacing_rad``: the scan's number of beams and their spacing.
     """
 
     origin_m: np.ndarray
@@ -90,6 +91,10 @@ class Beams:
     range_m: np.ndarray
     index: np.ndarray
     half_width_rad: float
+    beam_count: int = 0
+    """Beams in the scan, valid or not (0: unknown)."""
+    spacing_rad: float = math.radians(0.5)
+    """Angle between neighbouring beams."""
 
     def __len__(self) -> int:
         return int(self.range_m.size)
@@ -125,7 +130,8 @@ def scan_beams(
         [rel[:, 0] + c * mount.x_m - s * mount.y_m, rel[:, 1] + s * mount.x_m + c * mount.y_m]
     )
     angle = rel[:, 2] + mount.yaw_rad + beam[idx]
-    return Beams(origin, angle, ranges[idx], idx, 0.5 * float(scan.beam_width_rad))
+    spacing = float(np.median(np.abs(np.diff(beam)))) if n > 1 else math.radians(0.5)
+    return Beams(origin, angle, ranges[idx], idx, 0.5 * float(scan.beam_width_rad), n, spacing)
 
 
 def beam_width_angles(
