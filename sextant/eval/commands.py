@@ -9,7 +9,7 @@ EVALS: dict[str, str] = {
     "docking": "sextant.services.docking.evaluation",
     "marker": "sextant.services.docking.eval_marker",
     "localization": "sextant.eval.localization",
-    "marking": "sextant.eval.marking",
+    "hall": "sextant.eval.marking",
     "outdoor": "sextant.eval.outdoor",
     "rf": "sextant.eval.rf",
     "gas": "sextant.eval.gas",

@@ -1,19 +1,24 @@
-"""``sextant eval marking``: a hall-marking mission in the simulator, marks compared with the truth.
+"""``sextant eval hall``: a hall-marking mission in the simulator, marks compared with the truth.
 
-The mission core runs in lock-step with the simulated robot (fast, deterministic). The printed marks
-(the simulator's ``truth_mark``, which only this evaluator reads) are compared with the mission's
-coordinates the way the seed's hand measurement did (000 §6): absolute error mean/std with x and y,
-relative error of consecutive marked points, points marked / reachable / total with the reasons for
-the rest, mission time and route length.
+The mission core runs in lock-step with the simulated robot (fast, deterministic) and, by default,
+with the real estimator (:class:`EstimatorCore` on the venue's ``map.dxf``, the map with CAD error,
+moved sliding walls and missing or extra objects, never the world). The robot starts where an
+operator would put it, just behind the first run-up, and the estimator gets the operator's click
+(10 cm, 2 degrees off). The printed marks (the simulator's ``truth_mark``, which only this evaluator
+reads) are compared with the mission's coordinates the way the seed's hand measurement did (000 §6):
+absolute error mean/std with x and y (Figures 14, 16), relative error of consecutive marked points
+(Figure 17), points marked / reachable / total with the reason for every other one, mission time and
+route length. Plots: ``<json stem>-absolute.png`` and ``<json stem>-relative.png``.
 
-Pose source: until the estimator runs in the loop, ``--pose noisy-truth`` feeds the core with the
-simulator's truth plus Gaussian noise of the stated sigma and a matching covariance. Figures made so
-measure the mission (navigation, trigger, printer) and *not* localisation; the JSON says so.
+``--pose noisy-truth`` replaces the estimator by the simulator's truth plus Gaussian noise of the
+stated sigma with a matching covariance: figures made so measure the mission (navigation, trigger,
+printer) and *not* localisation, and the JSON says so.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import json
 import logging
@@ -22,8 +27,9 @@ import subprocess
 import tempfile
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 from google.protobuf.message import Message
@@ -31,8 +37,10 @@ from google.protobuf.message import Message
 from sextant.drivers.sim.robot import NS, SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
+from sextant.eval import plots
 from sextant.schemas import (
     GroundTruthPose,
+    InitialPose,
     MarkResult,
     MissionCommand,
     MissionState,
@@ -40,15 +48,58 @@ from sextant.schemas import (
     PoseEstimate,
     PoseStatus,
 )
+from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
+from sextant.services.estimator.mapmodel import MapModel
 from sextant.services.mission.core import COMMAND_STREAM, MissionConfig, MissionCore, Phase
-from sextant.world.mission import MissionPoint, first_coords, read_mission
+from sextant.services.mission.marking import run_up
+from sextant.world.map import read_dxf
+from sextant.world.mission import MissionPoint, first_coords, read_mission, text_directions
 
-HELP = "hall-marking mission in the simulator: marks vs truth (seed 000 §6)"
+HELP = "hall marking: the whole mission in the simulator, marks vs truth (issue 6, seed 000 §6)"
 log = logging.getLogger(__name__)
 
+QUICK_POINTS = 50
+TICK_NS = NS // 20
+INITIAL_CLICK_M = 0.10
+"""The operator's click on the map is this far off (position), and"""
+INITIAL_CLICK_RAD = math.radians(2.0)
+"""this far in heading."""
+BEHIND_FIRST_LINE_M = 0.3
+"""Where the operator puts the robot: this far behind the run-up of the first point (which may
+start a metre from a wall)."""
+REASON_CLASSES = (
+    ("unreachable", "unreachable"),
+    ("occupied", "occupied"),
+    ("not settled", "pose not settled"),
+    ("uncertainty", "pose uncertainty over the gate"),
+    ("localisation lost", "localisation lost"),
+    ("pose estimate", "no current pose"),
+    ("run-up blocked", "run-up blocked"),
+    ("collisions", "collisions"),
+    ("without a trigger", "passed without a trigger"),
+    ("time limit", "not tried (time limit)"),
+)
+"""(text in a failure reason, class it is counted under): the last attempt's reason decides."""
+UNREACHABLE = ("unreachable", "occupied")
+"""Failure classes that make a point unreachable (the rest count against the marking)."""
+
+
+def reason_class(reason: str) -> str:
+    last = reason.rsplit("; ", 1)[-1]
+    return next((name for text, name in REASON_CLASSES if text in last), last)
+
+
 CovarianceAt = Callable[[float, float, float], float]
-"""Position sigma (m) of the test pose source at a pose (x, y, yaw): lets a test make the pose
+"""Position sigma (m) of the noisy-truth source at a pose (x, y, yaw): lets a test make the pose
 uncertain in a region or heading, as facing a long wall does (seed 000 §5.4.3)."""
+
+
+class PoseSource(Protocol):
+    """What gives the mission its ``pose``: the estimator, or the labelled noisy truth."""
+
+    label: str
+
+    def feed(self, stream: str, msg: Message) -> list[PoseEstimate]: ...
 
 
 class NoisyTruthPose:
@@ -57,15 +108,19 @@ class NoisyTruthPose:
     def __init__(
         self,
         robot: str,
-        sigma_xy_m: float,
-        sigma_yaw_rad: float,
-        seed: int,
+        sigma_xy_m: float = 0.003,
+        sigma_yaw_rad: float = 0.002,
+        seed: int = 0,
         sigma_at: CovarianceAt | None = None,
     ) -> None:
         self.robot = robot
         self.sigma_xy_m, self.sigma_yaw_rad = sigma_xy_m, sigma_yaw_rad
         self.rng = np.random.default_rng(seed)
         self.sigma_at = sigma_at
+        self.label = f"noisy truth, sigma {sigma_xy_m * 1e3:g} mm (NOT the estimator: mission-only figures)"
+
+    def feed(self, stream: str, msg: Message) -> list[PoseEstimate]:
+        return [self.estimate(msg)] if stream == "truth" else []  # type: ignore[arg-type]
 
     def estimate(self, truth: GroundTruthPose) -> PoseEstimate:
         sigma = self.sigma_at(truth.x_m, truth.y_m, truth.yaw_rad) if self.sigma_at else self.sigma_xy_m
@@ -88,6 +143,39 @@ class NoisyTruthPose:
         return pose
 
 
+class EstimatorPose:
+    """The real estimator on the given map, started from the operator's (slightly wrong) click."""
+
+    def __init__(
+        self,
+        robot: str,
+        venue: Path,
+        start: list[float],
+        stamp_ns: int,
+        seed: int,
+        config: EstimatorConfig | None = None,
+    ) -> None:
+        self.robot = robot
+        self.config = config or EstimatorConfig()
+        self.core = EstimatorCore(robot, MapModel.from_world(read_dxf(venue / "map.dxf")), self.config)
+        click = np.random.default_rng(seed + 77).normal(0.0, 1.0, 3)
+        init = InitialPose(
+            x_m=start[0] + click[0] * INITIAL_CLICK_M / math.sqrt(2),
+            y_m=start[1] + click[1] * INITIAL_CLICK_M / math.sqrt(2),
+            yaw_rad=start[2] + click[2] * INITIAL_CLICK_RAD,
+        )
+        init.header.stamp_ns = stamp_ns
+        init.covariance.extend(np.diag([0.2**2, 0.2**2, math.radians(5.0) ** 2]).ravel().tolist())
+        self.core.handle(f"sx/{robot}/initial_pose", init)
+        self.label = "estimator (EstimatorCore on map.dxf, operator click 10 cm / 2 deg off)"
+
+    def feed(self, stream: str, msg: Message) -> list[PoseEstimate]:
+        if stream not in ("odom", "scan"):
+            return []
+        outputs = self.core.handle(f"sx/{self.robot}/{stream}", msg)
+        return [o.msg for o in outputs if o.stream == "pose"]  # type: ignore[misc]
+
+
 @dataclass
 class MarkingRun:
     points: list[MissionPoint]
@@ -98,7 +186,19 @@ class MarkingRun:
     route_m: float = 0.0
     mission_time_s: float = 0.0
     finished: bool = False
+    pose_label: str = ""
     core: MissionCore | None = None
+
+
+def operator_start(points: list[MissionPoint], config: MissionConfig | None = None) -> list[float]:
+    """Where an operator puts the robot: on the first point's line, just behind its run-up."""
+    index = next(i for i, p in enumerate(points) if p.is_coord and p.visible and not p.marked)
+    point, dirs = points[index], text_directions(points, index)
+    yaw = dirs[0] if dirs else 0.0
+    cfg = (config or MissionConfig()).marking
+    run = run_up((point.x_m, point.y_m), yaw, point.text1, cfg)
+    back = run.length_m + BEHIND_FIRST_LINE_M
+    return [point.x_m - back * math.cos(yaw), point.y_m - back * math.sin(yaw), yaw]
 
 
 def run_mission(
@@ -107,34 +207,35 @@ def run_mission(
     config: MissionConfig | None = None,
     start: list[float] | None = None,
     seed: int = 0,
-    sigma_xy_m: float = 0.003,
-    sigma_yaw_rad: float = 0.002,
-    sigma_at: CovarianceAt | None = None,
+    poses: PoseSource | None = None,
     time_limit_s: float = 3600.0,
     robot: str = "r1",
 ) -> MarkingRun:
-    """Run the mission core against the simulated robot in lock-step until done or ``time_limit_s``."""
+    """Run the mission core against the simulated robot in lock-step until done or ``time_limit_s``.
+
+    ``poses`` defaults to the labelled noisy truth (3 mm); ``start`` to :func:`operator_start`."""
     t0 = 1_700_000_000 * NS
-    sim = SimRobot(SimConfig(venue=venue, start=start or [], seed=seed), robot, t0)
+    start = start or operator_start(points, config)
+    sim = SimRobot(SimConfig(venue=venue, start=start, seed=seed), robot, t0)
     core = MissionCore(robot, config or MissionConfig(), points, "eval")
-    poses = NoisyTruthPose(robot, sigma_xy_m, sigma_yaw_rad, seed + 7, sigma_at)
-    run = MarkingRun(points, core=core)
+    poses = poses or NoisyTruthPose(robot, seed=seed + 7)
+    run = MarkingRun(points, pose_label=poses.label, core=core)
     start_cmd = MissionCommand(state=MissionState.MISSION_STATE_RUNNING)
     _dispatch(core.handle(f"sx/{robot}/{COMMAND_STREAM}", start_cmd), sim, run)
     last_xy, t = None, t0
     while t - t0 < time_limit_s * NS and core.phase != Phase.DONE:
-        t += 50_000_000
+        t += TICK_NS
         for stream, msg in sim.advance(t):
             if stream == "truth":
-                assert isinstance(msg, GroundTruthPose)
-                xy = (msg.x_m, msg.y_m)
+                xy = (msg.x_m, msg.y_m)  # type: ignore[attr-defined]
                 run.route_m += math.dist(xy, last_xy) if last_xy else 0.0
                 last_xy = xy
-                _dispatch(core.handle(f"sx/{robot}/pose", poses.estimate(msg)), sim, run)
             elif stream == "truth_mark":
                 run.truth_marks.append(msg)  # type: ignore[arg-type]
             else:
                 _dispatch(core.handle(f"sx/{robot}/{stream}", msg), sim, run)
+            for pose in poses.feed(stream, msg):
+                _dispatch(core.handle(f"sx/{robot}/pose", pose), sim, run)
     run.mission_time_s = (t - t0) / NS
     run.finished = core.phase == Phase.DONE
     run.points = core.points
@@ -170,39 +271,114 @@ def mark_errors_m(run: MarkingRun) -> dict[int, tuple[float, float]]:
     return out
 
 
-def metrics(run: MarkingRun) -> dict[str, object]:
+def relative_errors_m(run: MarkingRun, errors: dict[int, tuple[float, float]]) -> np.ndarray:
+    """Error of the offset between consecutive marked points (seed Figure 17: 1-2, 2-4 when 3 is
+    missing), x and y in metres."""
+    ids = [p.id for p in run.points if p.is_coord and p.id in errors]
+    pairs = [np.subtract(errors[b], errors[a]) for a, b in itertools.pairwise(ids)]
+    return np.array(pairs).reshape(-1, 2)
+
+
+def _stats_mm(e_m: np.ndarray) -> dict[str, float | None]:
+    if not len(e_m):
+        return dict.fromkeys(("mean", "std", "p95", "max", "x_mean", "x_std", "y_mean", "y_std"))
+    mag = np.hypot(e_m[:, 0], e_m[:, 1]) * 1e3
+    return {
+        "mean": float(mag.mean()),
+        "std": float(mag.std()),
+        "p95": float(np.percentile(mag, 95)),
+        "max": float(mag.max()),
+        "x_mean": float(e_m[:, 0].mean() * 1e3),
+        "x_std": float(e_m[:, 0].std() * 1e3),
+        "y_mean": float(e_m[:, 1].mean() * 1e3),
+        "y_std": float(e_m[:, 1].std() * 1e3),
+    }
+
+
+def metrics(run: MarkingRun) -> dict[str, Any]:
+    """The issue's figures of one run (a point never tried before the time limit counts as failed)."""
     errors = mark_errors_m(run)
     coords = [p for p in run.points if p.is_coord and p.visible]
-    e = np.array(list(errors.values())) if errors else np.zeros((0, 2))
-    absolute = np.hypot(e[:, 0], e[:, 1]) * 1e3
-    rel = _relative_errors_mm(run, errors)
+    e = np.array(list(errors.values())).reshape(-1, 2)
+    absolute, relative = _stats_mm(e), _stats_mm(relative_errors_m(run, errors))
+    unmarked = [{"id": p.id, "reason": p.failure or "not tried (time limit)"} for p in coords if not p.marked]
     reasons: dict[str, int] = {}
-    for r in run.results:
-        if not r.marked:
-            key = r.failure_reason.split(":")[0]
-            reasons[key] = reasons.get(key, 0) + 1
-    unreachable = sum(v for k, v in reasons.items() if k in ("unreachable", "occupied"))
+    for u in unmarked:
+        key = reason_class(u["reason"])
+        reasons[key] = reasons.get(key, 0) + 1
+    unreachable = sum(v for k, v in reasons.items() if k in UNREACHABLE)
+    reachable = len(coords) - unreachable
+    marked = sum(p.marked for p in coords)
     return {
         "points_total": len(coords),
-        "points_reachable": len(coords) - unreachable,
-        "points_marked": sum(p.marked for p in coords),
-        "points_failed": reasons,
-        "mean_abs_error_mm": float(absolute.mean()) if len(absolute) else None,
-        "std_error_mm": float(absolute.std()) if len(absolute) else None,
-        "max_abs_error_mm": float(absolute.max()) if len(absolute) else None,
-        "mean_error_x_mm": float(e[:, 0].mean() * 1e3) if len(e) else None,
-        "mean_error_y_mm": float(e[:, 1].mean() * 1e3) if len(e) else None,
-        "relative_mean_error_mm": float(np.mean(rel)) if rel else None,
+        "points_reachable": reachable,
+        "points_marked": marked,
+        "marked_of_reachable": marked / reachable if reachable else None,
+        "failure_reasons": reasons,
+        "unmarked": unmarked,
+        "mean_abs_error_mm": absolute["mean"],
+        "std_error_mm": absolute["std"],
+        "p95_abs_error_mm": absolute["p95"],
+        "max_abs_error_mm": absolute["max"],
+        "error_x_mm": {"mean": absolute["x_mean"], "std": absolute["x_std"]},
+        "error_y_mm": {"mean": absolute["y_mean"], "std": absolute["y_std"]},
+        "relative_mean_error_mm": relative["mean"],
+        "relative_std_error_mm": relative["std"],
+        "relative_x_mm": {"mean": relative["x_mean"], "std": relative["x_std"]},
+        "relative_y_mm": {"mean": relative["y_mean"], "std": relative["y_std"]},
         "mission_time_s": run.mission_time_s,
         "route_m": run.route_m,
         "finished": run.finished,
     }
 
 
-def _relative_errors_mm(run: MarkingRun, errors: dict[int, tuple[float, float]]) -> list[float]:
-    """|error of consecutive marked points' offset| (seed Figure 17: 1-2, 2-4 when 3 is missing)."""
-    ids = [p.id for p in run.points if p.is_coord and p.id in errors]
-    return [float(math.dist(errors[a], errors[b]) * 1e3) for a, b in itertools.pairwise(ids)]
+TARGETS = {
+    "mean_abs_error_mm": ("<=", 10.0),
+    "std_error_mm": ("<=", 8.0),
+    "relative_mean_error_mm": ("<=", 12.0),
+    "marked_of_reachable": (">=", 0.995),
+    "mission_time_s": ("<=", 3 * 3600.0),
+}
+"""Issue 6's targets (mission time: for the whole 518-point fair)."""
+
+
+def pooled(runs: list[MarkingRun], per_seed: list[dict[str, Any]]) -> dict[str, Any]:
+    """All seeds' points together, plus each figure's mean and spread across seeds (EVALUATION.md)."""
+    if len(runs) == 1:
+        return dict(per_seed[0])
+    out: dict[str, Any] = {}
+    errs = [np.array(list(mark_errors_m(r).values())).reshape(-1, 2) for r in runs]
+    rels = [relative_errors_m(r, mark_errors_m(r)) for r in runs]
+    absolute, relative = _stats_mm(np.vstack(errs)), _stats_mm(np.vstack(rels))
+    for key in ("points_total", "points_reachable", "points_marked"):
+        out[key] = sum(m[key] for m in per_seed)
+    out["marked_of_reachable"] = (
+        out["points_marked"] / out["points_reachable"] if out["points_reachable"] else None
+    )
+    out["mean_abs_error_mm"], out["std_error_mm"] = absolute["mean"], absolute["std"]
+    out["relative_mean_error_mm"] = relative["mean"]
+    out["mission_time_s"] = float(np.mean([m["mission_time_s"] for m in per_seed]))
+    out["route_m"] = float(np.mean([m["route_m"] for m in per_seed]))
+    out["across_seeds"] = {
+        key: {"mean": float(np.mean(vals)), "std": float(np.std(vals))}
+        for key in ("mean_abs_error_mm", "std_error_mm", "relative_mean_error_mm", "mission_time_s")
+        if (vals := [m[key] for m in per_seed if m[key] is not None])
+    }
+    return out
+
+
+def verdicts(figures: dict[str, Any], full: bool) -> dict[str, str]:
+    out = {}
+    for key, (op, target) in TARGETS.items():
+        value = figures.get(key)
+        if key == "mission_time_s" and not full:
+            out[key] = "n/a (the target is for the whole fair)"
+        elif value is None:
+            out[key] = "missed (no value)"
+        else:
+            met = value <= target if op == "<=" else value >= target
+            out[key] = f"{'met' if met else 'MISSED'} ({value:.4g} {op} {target:g})"
+    return out
 
 
 # ---------------------------------------------------------------------------------------------
@@ -211,36 +387,82 @@ def _relative_errors_mm(run: MarkingRun, errors: dict[int, tuple[float, float]])
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     size = parser.add_mutually_exclusive_group()
-    size.add_argument("--quick", action="store_true", help="the first 50 points (a few minutes)")
-    size.add_argument("--full", action="store_true", help="the whole 518-point fair")
-    parser.add_argument("--seed", type=int, default=1000, help="venue and sensor seed (reported: >= 1000)")
-    parser.add_argument("--points", type=int, default=0, help="mark only the first N COORD points")
-    parser.add_argument("--venue", type=Path, help="a venue from `sextant sim make-hall` (default: generate)")
+    size.add_argument("--quick", action="store_true", help=f"the first {QUICK_POINTS} points (a few minutes)")
+    size.add_argument("--full", action="store_true", help="the whole 518-point fair (the default)")
+    size.add_argument("--points", type=int, default=0, help="mark only the first N COORD points")
     parser.add_argument(
-        "--pose", choices=["noisy-truth"], default="noisy-truth", help="pose source (see module doc)"
+        "--seeds", default="1000", help="comma-separated venue and sensor seeds (reported: >= 1000)"
+    )
+    parser.add_argument("--venue", type=Path, help="a venue from `sextant sim make-hall` (one seed)")
+    parser.add_argument(
+        "--pose",
+        choices=["estimator", "noisy-truth"],
+        default="estimator",
+        help="pose source: the real estimator, or labelled noisy truth (mission-only figures)",
     )
     parser.add_argument("--sigma-mm", type=float, default=3.0, help="noisy-truth position sigma")
-    parser.add_argument("--json", type=Path, help="write the metrics here")
+    parser.add_argument("--time-limit-h", type=float, default=5.0, help="simulated hours per seed")
+    parser.add_argument("--json", type=Path, required=True, help="write the metrics here (plots beside)")
+
+
+def _seeds(text: str) -> list[int]:
+    try:
+        seeds = [int(s) for s in text.split(",") if s.strip()]
+    except ValueError:
+        raise SystemExit(f"--seeds: expected comma-separated integers, got {text!r}") from None
+    if not seeds:
+        raise SystemExit("--seeds: no seed given")
+    return seeds
 
 
 def run(args: argparse.Namespace) -> int:
     wall0 = time.monotonic()
+    seeds = _seeds(args.seeds)
+    if args.venue and len(seeds) > 1:
+        raise SystemExit("--venue: only with a single seed")
+    n = args.points or (QUICK_POINTS if args.quick else 0)
+    runs, per_seed = [], []
     with tempfile.TemporaryDirectory() as tmp:
-        venue = args.venue or _make_venue(Path(tmp), args.seed)
-        points = read_mission(venue / "mission.xml")
-        n = args.points or (50 if args.quick or not args.full else 0)
-        if n:
-            points = first_coords(points, n)
-        result = run_mission(
-            venue, points, seed=args.seed, sigma_xy_m=args.sigma_mm / 1e3, time_limit_s=4 * 3600
-        )
-    figures = metrics(result)
-    figures["conditions"] = _conditions(args, n, time.monotonic() - wall0)
+        for seed in seeds:
+            venue = args.venue or _make_venue(Path(tmp) / str(seed), seed)
+            one = _run_seed(venue, seed, n, args)
+            runs.append(one)
+            per_seed.append({"seed": seed, **metrics(one)})
+            log.info(
+                "seed %d: %d of %d marked", seed, per_seed[-1]["points_marked"], per_seed[-1]["points_total"]
+            )
+    figures = pooled(runs, per_seed)
+    figures["targets"] = verdicts(figures, full=n == 0)
+    figures["per_seed"] = per_seed
+    figures["conditions"] = _conditions(args, seeds, n, runs[0].pose_label, time.monotonic() - wall0)
     _print_table(figures)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps(figures, indent=2))
+    args.json.parent.mkdir(parents=True, exist_ok=True)
+    args.json.write_text(json.dumps(figures, indent=2))
+    _plots(args.json, runs)
+    print(args.json)
     return 0
+
+
+def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> MarkingRun:
+    points = read_mission(venue / "mission.xml")
+    if n:
+        points = first_coords(points, n)
+    start = operator_start(points)
+    poses: PoseSource
+    if args.pose == "estimator":
+        poses = EstimatorPose("r1", venue, start, 1_700_000_000 * NS, seed)
+    else:
+        poses = NoisyTruthPose("r1", args.sigma_mm / 1e3, seed=seed + 7)
+    return run_mission(
+        venue, points, start=start, seed=seed, poses=poses, time_limit_s=args.time_limit_h * 3600
+    )
+
+
+def _plots(json_path: Path, runs: list[MarkingRun]) -> None:
+    errors = np.vstack([np.array(list(mark_errors_m(r).values())).reshape(-1, 2) for r in runs]) * 1e3
+    relative = np.vstack([relative_errors_m(r, mark_errors_m(r)) for r in runs]) * 1e3
+    plots.write_histograms(json_path.with_name(f"{json_path.stem}-absolute.png"), errors, "absolute")
+    plots.write_histograms(json_path.with_name(f"{json_path.stem}-relative.png"), relative, "relative")
 
 
 def _make_venue(directory: Path, seed: int) -> Path:
@@ -248,7 +470,9 @@ def _make_venue(directory: Path, seed: int) -> Path:
     return directory
 
 
-def _conditions(args: argparse.Namespace, n: int, wall_s: float) -> dict[str, object]:
+def _conditions(
+    args: argparse.Namespace, seeds: list[int], n: int, pose_label: str, wall_s: float
+) -> dict[str, object]:
     try:
         commit = subprocess.run(
             ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
@@ -256,18 +480,24 @@ def _conditions(args: argparse.Namespace, n: int, wall_s: float) -> dict[str, ob
     except OSError:
         commit = ""
     return {
-        "pose_source": f"noisy truth, sigma {args.sigma_mm} mm (NOT the estimator: mission-only figures)",
-        "seed": args.seed,
-        "points_limit": n,
-        "sensors": "simulator defaults (seed-faithful)",
-        "mission": asdict(MissionConfig()),
+        "pose_source": pose_label,
+        "estimator": dataclasses.asdict(EstimatorConfig()) if args.pose == "estimator" else None,
+        "seeds": seeds,
+        "points_limit": n or "all",
+        "map": "map.dxf of the generated venue (CAD error, moved walls, missing/extra objects)",
+        "sensors": {k: str(v) for k, v in dataclasses.asdict(SimConfig()).items()},
+        "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
+        "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
+        "mission": dataclasses.asdict(MissionConfig()),
         "git_commit": commit,
         "wall_clock_s": wall_s,
+        "machine": "shared, loaded (2 cores, several jobs): wall clock is not a benchmark",
     }
 
 
-def _print_table(figures: dict[str, object]) -> None:
+def _print_table(figures: dict[str, Any]) -> None:
     for key, value in figures.items():
-        if key != "conditions":
-            shown = f"{value:.1f}" if isinstance(value, float) else value
-            print(f"{key:24s} {shown}")
+        if key in ("conditions", "per_seed", "unmarked"):
+            continue
+        shown = f"{value:.1f}" if isinstance(value, float) else value
+        print(f"{key:24s} {shown}")

@@ -25,6 +25,7 @@ class Feed:
 
     def __init__(self, core: MissionCore, x_m: float = 0.0, y_m: float = 0.0) -> None:
         self.core, self.t_ns, self.xy = core, 1_000 * NS, (x_m, y_m)
+        self.variance, self.yaw_rad = 1e-6, 0.0
         self.outputs: list = []
 
     def cycle(self, n: int = 1) -> list:
@@ -35,9 +36,10 @@ class Feed:
             odom.header.stamp_ns = self.t_ns
             out += self.core.handle(f"sx/{R}/odom", odom)
             pose = PoseEstimate(
-                x_m=self.xy[0], y_m=self.xy[1], yaw_rad=0.0, status=PoseStatus.POSE_STATUS_LOCALISED
+                x_m=self.xy[0], y_m=self.xy[1], yaw_rad=self.yaw_rad, status=PoseStatus.POSE_STATUS_LOCALISED
             )
-            pose.covariance.extend([1e-6, 0, 0, 0, 1e-6, 0, 0, 0, 1e-6])
+            v = self.variance
+            pose.covariance.extend([v, 0, 0, 0, v, 0, 0, 0, 1e-6])
             pose.header.stamp_ns = self.t_ns
             out += self.core.handle(f"sx/{R}/pose", pose)
         self.outputs += out
@@ -128,3 +130,93 @@ def test_lost_localisation_stops_and_alerts_once():
         feed.outputs += out
     assert [a.code for a in _streams(feed.outputs, "alert")] == ["pose.lost"]
     assert math.isfinite(core.pose.x_m)
+
+
+RUNUP_START = (10.0 - 0.89, 0.0)  # point 2's run-up (settle 0.6 m, "A:1", gap, 5 cm) along +x
+
+
+def test_marking_waits_until_a_converging_estimate_has_settled():
+    config = MissionConfig(settle_s=2.0, settle_drift_m=0.004, settle_timeout_s=30.0, settle_still_s=0.0)
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    for _ in range(100):  # the estimator is still converging: 1 mm per cycle, 20 mm/s
+        feed.xy = (feed.xy[0] + 0.001, 0.0)
+        feed.cycle()
+        assert core.phase in (Phase.GOTO, Phase.ALIGN, Phase.SETTLE)
+    feed.xy = RUNUP_START
+    feed.cycle(10)
+    assert core.phase == Phase.SETTLE  # the gate passes, but not yet for settle_s
+    assert all(c.linear_mps == 0.0 and c.angular_radps == 0.0 for c in _streams(feed.cycle(20), "cmd_vel"))
+    feed.cycle(25)
+    assert core.phase == Phase.RUNUP  # still for 2 s: go
+    assert _streams(feed.cycle(1), "cmd_vel")[-1].linear_mps > 0
+
+
+def test_an_estimate_that_never_settles_fails_the_point_after_both_directions():
+    config = MissionConfig(
+        settle_s=1.0, settle_timeout_s=4.0, settle_still_s=0.0, progress_timeout_s=600.0, defer_points=0
+    )
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2  # 49 mm at 95 %: over the 20 mm gate
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    feed.cycle(int(4.5 * 20))
+    assert core._attempt is not None and core._attempt.number == 2  # now from the opposite side
+    assert not _streams(feed.outputs, "mark")
+    feed.xy, feed.yaw_rad = (10.0 + 0.89, 0.0), math.pi  # carried to the reversed run-up start
+    for _ in range(6 * 20):
+        feed.cycle()
+    marks = _streams(feed.outputs, "mark")
+    assert [m.point_id for m in marks] == ["2"] and not marks[0].marked
+    assert "not settled" in marks[0].failure_reason and "uncertainty" in marks[0].failure_reason
+    assert not _streams(feed.outputs, "print")
+
+
+def test_an_estimate_that_does_not_settle_standing_makes_the_robot_look_around():
+    config = MissionConfig(settle_still_s=4.0, settle_timeout_s=60.0)
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    feed.cycle(20)
+    assert core.phase == Phase.SETTLE
+    feed.cycle(int(3.5 * 20))
+    assert core.phase == Phase.LOOK
+    cmds = _streams(feed.cycle(3), "cmd_vel")
+    assert all(c.linear_mps == 0.0 and c.angular_radps > 0.5 for c in cmds)  # turning in place
+    for step in range(1, 9):  # the robot turns: a quarter turn per cycle, two full turns offered
+        feed.yaw_rad = float(math.remainder(step * math.pi / 2, 2 * math.pi))
+        feed.cycle()
+        if core.phase != Phase.LOOK:
+            break
+    # One full turn (the feed's pose reaches the core one cycle late), then align again.
+    assert step == 5 and core.phase == Phase.ALIGN
+    feed.yaw_rad, feed.variance = 0.0, 1e-6  # the turn showed the walls behind: settled
+    feed.cycle(int(3.5 * 20))
+    assert core.phase == Phase.RUNUP and core._attempt is not None and core._attempt.number == 1
+
+
+def test_a_point_whose_pose_fails_both_ways_is_deferred_once_then_failed():
+    config = MissionConfig(settle_s=1.0, settle_timeout_s=2.0, settle_still_s=0.0, defer_points=6)
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    feed.cycle(int(2.5 * 20))
+    feed.xy, feed.yaw_rad = (10.0 + 0.89, 0.0), math.pi  # at the reversed run-up start
+    feed.cycle(int(3.0 * 20))
+    assert core._attempt is not None and core.points[core._attempt.index].id == 3  # 2 waits
+    assert not _streams(feed.outputs, "mark")
+    deferred = [s.message for s in _streams(feed.outputs, "mission") if "deferred" in s.message]
+    assert deferred and deferred[0].startswith("point 2 deferred: pose not settled")
+    core._todo.pop(0)  # leave point 3 out: point 2's second round comes next
+    core._next_point()
+    assert core._attempt is not None and core.points[core._attempt.index].id == 2
+    feed.xy, feed.yaw_rad = RUNUP_START, 0.0
+    feed.cycle(int(2.5 * 20))
+    feed.xy, feed.yaw_rad = (10.0 + 0.89, 0.0), math.pi
+    feed.cycle(int(3.0 * 20))
+    marks = _streams(feed.outputs, "mark")
+    assert [m.point_id for m in marks] == ["2"] and not marks[0].marked
+    assert marks[0].failure_reason.count("not settled") == 4  # two rounds, both directions

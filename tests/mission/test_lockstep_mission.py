@@ -14,7 +14,7 @@ import pytest
 
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
-from sextant.eval.marking import mark_errors_m, metrics, run_mission
+from sextant.eval.marking import NoisyTruthPose, mark_errors_m, metrics, run_mission
 from sextant.world.mission import first_coords, read_mission
 
 
@@ -50,7 +50,8 @@ def test_uncertain_heading_is_retried_in_reverse_then_failed(hall: Path):
         near = math.dist((x_m, y_m), (target.x_m, target.y_m)) < 3.0
         return 0.05 if near and math.cos(yaw_rad) > 0.5 else 0.003
 
-    run = run_mission(hall, points, seed=4, sigma_at=sigma_at, time_limit_s=600)
+    poses = NoisyTruthPose("r1", seed=11, sigma_at=sigma_at)
+    run = run_mission(hall, points, seed=4, poses=poses, time_limit_s=600)
     result = {r.point_id: r for r in run.results}[str(target.id)]
     assert result.marked and result.attempts == 2
     assert mark_errors_m(run)[target.id] is not None
@@ -58,7 +59,8 @@ def test_uncertain_heading_is_retried_in_reverse_then_failed(hall: Path):
     def always_poor(x_m: float, y_m: float, yaw_rad: float) -> float:
         return 0.05 if math.dist((x_m, y_m), (target.x_m, target.y_m)) < 3.0 else 0.003
 
-    failed = run_mission(hall, points, seed=4, sigma_at=always_poor, time_limit_s=600)
+    poor = NoisyTruthPose("r1", seed=11, sigma_at=always_poor)
+    failed = run_mission(hall, points, seed=4, poses=poor, time_limit_s=600)
     result = {r.point_id: r for r in failed.results}[str(target.id)]
     assert not result.marked and result.attempts == 2 and "uncertainty" in result.failure_reason
     assert target.id not in mark_errors_m(failed)  # nothing printed for it

@@ -68,7 +68,8 @@ class DemoConfig:
 
 
 def prepare_venue(venue: DemoVenue) -> None:
-    """Generate the venue unless it is there, and the demo's job from its fair."""
+    """Generate the venue unless it is there, and the demo's job from its fair (each demo marks the
+    job afresh: a report of an earlier demo, which the mission would resume, is moved aside)."""
     from sextant.drivers.sim.venues import building, campus, common, hall
     from sextant.world.mission import first_coords, read_mission, write_mission
 
@@ -80,11 +81,17 @@ def prepare_venue(venue: DemoVenue) -> None:
         }
         log.info("demo: generating a %s (seed %d) in %s", venue.kind, venue.seed, venue.directory)
         common.write_venue(venue.directory, make[venue.kind](seed=venue.seed))
+    if not venue.job:
+        return
     job = venue.directory / f"{venue.job}.xml"
-    if venue.job and not job.exists():
+    if not job.exists() or sum(p.is_coord for p in read_mission(job)) != venue.coord_points:
         points = first_coords(read_mission(venue.directory / "mission.xml"), venue.coord_points)
         write_mission(job, points)
-        log.info("demo: mission %s with %d points to mark", job, venue.coord_points)
+    log.info("demo: mission %s with %d points to mark", job, venue.coord_points)
+    report = venue.directory / f"{venue.job}.report.xml"
+    if report.exists():
+        report.replace(report.with_suffix(".previous.xml"))
+        log.info("demo: the previous report is now %s", report.with_suffix(".previous.xml"))
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -120,11 +127,41 @@ def cmd_demo(args: argparse.Namespace) -> int:
     ]
     duration = args.duration if args.duration is not None else demo.duration_s
     log.info("demo: %d processes for %.0f s (Ctrl-C stops)", len(specs), duration)
+    started = time.time()
     with Bus.open(bus_config, st.BASE, "demo") as bus:
         watcher = DemoWatcher(bus, demo.initial_pose)
         Launcher(specs).run(duration, until=watcher.done if demo.stop_when_done else None)
         watcher.report()
+    for line in demo_results(tables, started):
+        log.info("%s", line)
     return 0
+
+
+def demo_results(tables: dict[str, Any], since_s: float) -> list[str]:
+    """Where the demo's mission report and recording are (from the mission and recorder tables)."""
+    data_dir = Path(tables.get("service", {}).get("data_dir", "var"))
+    lines = []
+    mission = tables.get("mission", {})
+    if mission.get("job"):
+        job = Path(mission["job"]).stem
+        report = Path(mission.get("jobs_dir", "out/venue")) / f"{job}.report.xml"
+        lines.append(f"report: {report}" if report.exists() else f"report: none written ({report})")
+    if "recorder" in tables:
+        directory = Path(tables["recorder"].get("directory") or data_dir / "recordings")
+        fresh = [p for p in directory.glob("*.mcap") if p.stat().st_mtime >= since_s]
+        newest = max(fresh, key=lambda p: p.stat().st_mtime, default=None)
+        lines.append(f"recording: {newest}" if newest else f"recording: none written in {directory}")
+    return lines
+
+
+def progress_bar(marked: int, failed: int, total: int, width: int = 20) -> str:
+    """``[####xx......]  4/12 marked, 2 failed``: marked as #, failed as x."""
+    if total <= 0:
+        return f"[{'.' * width}]  {marked} marked, {failed} failed"
+    ok = min(width, round(width * marked / total))
+    bad = min(width - ok, round(width * failed / total))
+    bar = "#" * ok + "x" * bad + "." * (width - ok - bad)
+    return f"[{bar}] {marked:>{len(str(total))}}/{total} marked, {failed} failed"
 
 
 class DemoWatcher:
@@ -134,6 +171,8 @@ class DemoWatcher:
     def __init__(self, bus: Bus, initial_pose: DemoInitialPose | None) -> None:
         self.bus = bus
         self.records: dict[str, int] = {}
+        self.progress: dict[str, tuple[int, int, int]] = {}
+        """Per robot: (points marked, failed, total) as its mission last reported them."""
         self.healthy: dict[str, float] = {}
         self.done = threading.Event()
         self.localised = threading.Event()
@@ -174,14 +213,21 @@ class DemoWatcher:
         kind = key.rsplit("/", 1)[-1]
         with self._lock:
             self.records[kind] = self.records.get(kind, 0) + 1
+        robot = msg.header.robot if hasattr(msg, "header") else "?"  # type: ignore[attr-defined]
         if isinstance(msg, MarkResult):
+            done, failed, total = self.progress.get(robot, (0, 0, 0))
+            done, failed = done + msg.marked, failed + (not msg.marked)
+            self.progress[robot] = (done, failed, total)
             verdict = "marked" if msg.marked else f"failed ({msg.failure_reason})"
-            log.info("point %s %s", msg.point_id, verdict)
+            log.info("%s point %s %s", progress_bar(done, failed, total), msg.point_id, verdict)
         elif isinstance(msg, MissionStatus):
-            log.info(
-                "mission %s: %d of %d points done, %d failed %s",
-                msg.mission_id, msg.points_done, msg.points_total, msg.points_failed, msg.message,
-            )  # fmt: skip
+            self.progress[robot] = (msg.points_done, msg.points_failed, msg.points_total)
+            if msg.message not in ("goto", "align", "settle", "look", "runup", "text2", "recover", ""):
+                log.info(
+                    "%s mission %s: %s",
+                    progress_bar(msg.points_done, msg.points_failed, msg.points_total),
+                    msg.mission_id, msg.message,
+                )  # fmt: skip
             if msg.state in (MissionState.MISSION_STATE_DONE, MissionState.MISSION_STATE_FAILED):
                 self.done.set()
         else:

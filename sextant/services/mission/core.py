@@ -4,10 +4,22 @@ Transport-free (:class:`~sextant.services.bus.core.Core`): odometry drives the 2
 (seed 000 §5.4), the estimator's ``pose`` anchors odometry in the map, scans feed the local grid,
 bumpers start a recovery. Each COORD point goes through
 
-    GOTO (to the run-up start) -> ALIGN -> RUNUP (text1, then the symbol) -> TEXT2 -> next point
+    GOTO (to the run-up start) -> ALIGN -> SETTLE (LOOK) -> RUNUP (text1, then the symbol) -> TEXT2
+
+Before each mark the robot waits, standing aligned at the run-up start, until the estimate has
+*settled*: the estimator says localised, the pose passes the gate, and the correction the estimator
+applies to where the robot stands drifts less than ``settle_drift_m``, all for ``settle_s`` in a row
+(:class:`SettleWatch`). Driving with a good estimate this holds already on arrival; it matters after
+the operator's first click, after localisation was lost, and in poorly seen places. Standing still
+teaches the estimator nothing new (one view of the same walls; with a 180 degree laser facing away
+from a corner the uncertainty even grows), turning does: after ``settle_still_s`` the robot *looks
+around*, one full turn in place, aligns again and waits once more. The whole wait is bounded by
+``settle_timeout_s``, after which the attempt fails with the gate's reason.
 
 An attempt fails over to the opposite direction (§5.4.3) when the pose is not good enough or the
-run-up is blocked; the second failure fails the point with its reason. A point is unreachable when
+run-up is blocked; the second failure fails the point with its reason, except that a point failed
+twice for its pose only is first deferred by ``defer_points`` points, once (the estimate improves on
+the way there and back). A point is unreachable when
 the distance to it has not shrunk for ``progress_timeout_s``, and skipped when it is seen occupied.
 Every result is a ``MarkResult`` record and updates :attr:`MissionCore.points` (the report, which
 the shell writes atomically). Commands (start, pause, resume, stop, deselect) arrive as
@@ -17,6 +29,7 @@ the shell writes atomically). Commands (start, pause, resume, stop, deselect) ar
 from __future__ import annotations
 
 import bisect
+import itertools
 import math
 from collections import deque
 from dataclasses import dataclass, field
@@ -44,6 +57,7 @@ from sextant.services.bus.core import Output
 from sextant.services.mission import alerts
 from sextant.services.mission.grid import GridConfig, OccupancyGrid
 from sextant.services.mission.marking import (
+    GateDecision,
     MarkingConfig,
     RunUp,
     head_position,
@@ -58,6 +72,8 @@ from sextant.world.geometry import Pose2, wrap_angle
 from sextant.world.mission import MissionPoint, points_to_do, text_directions, with_result
 
 NS = 1_000_000_000
+LOOK_RADPS = 0.8
+"""Turn rate of the look-around."""
 COMMAND_STREAM = "mission_cmd"
 """Operator commands arrive at ``sx/<robot>/mission_cmd`` as ``MissionCommand``."""
 
@@ -81,8 +97,18 @@ class MissionConfig:
     recover_s: float = 1.5
     occupied_check_m: float = 6.0
     """A point is tested for being occupied once the robot is this close (the laser sees it well)."""
+    defer_points: int = 6
+    """A point whose pose fails in both directions is tried once more this many points later."""
     battery_low_fraction: float = 0.2
     pose_lost_s: float = 3.0
+    settle_s: float = 1.0
+    """The estimate must have passed the gate and held still (see :class:`SettleWatch`) this long."""
+    settle_drift_m: float = 0.003
+    """The largest trend of the estimator's correction of the current position within ``settle_s``."""
+    settle_still_s: float = 2.0
+    """Standing this long without a settled estimate starts a look-around (0: never)."""
+    settle_timeout_s: float = 30.0
+    """The longest wait (standing and looking around) for a settled estimate at one run-up start."""
     status_period_s: float = 5.0
     nav: NavConfig = field(default_factory=NavConfig)
     marking: MarkingConfig = field(default_factory=MarkingConfig)
@@ -91,6 +117,12 @@ class MissionConfig:
     def validate(self) -> None:
         if self.progress_timeout_s <= 0 or self.arrive_m <= 0:
             raise ValueError("progress_timeout_s and arrive_m: must be positive")
+        if self.settle_s < 0 or self.settle_drift_m <= 0 or self.settle_timeout_s <= self.settle_s:
+            raise ValueError(
+                "settle_s must not be negative, settle_drift_m positive, settle_timeout_s above settle_s"
+            )
+        if self.settle_still_s and self.settle_still_s <= self.settle_s:
+            raise ValueError("settle_still_s: must be above settle_s (or 0: no look-around)")
         if not 0.0 <= self.battery_low_fraction < 1.0:
             raise ValueError("battery_low_fraction: must be within [0, 1)")
         self.nav.validate()
@@ -103,6 +135,8 @@ class Phase(StrEnum):
     PAUSED = "paused"
     GOTO = "goto"
     ALIGN = "align"
+    SETTLE = "settle"
+    LOOK = "look"
     RUNUP = "runup"
     TEXT2 = "text2"
     RECOVER = "recover"
@@ -123,6 +157,14 @@ class Attempt:
     text2_done: bool = False
     text2_start_m: tuple[float, float] | None = None
     failures: list[str] = field(default_factory=list)
+    pose_failures: int = 0
+    """How many of the failures were the pose's (gate, settling), not the way's."""
+    settle_from_ns: int | None = None
+    """When this attempt first waited for a settled estimate (the bound runs from there)."""
+    still_from_ns: int = 0
+    look_left_rad: float = 0.0
+    """How much of the look-around's full turn is still to go."""
+    look_yaw_rad: float = 0.0
 
 
 class OdomAnchor:
@@ -166,6 +208,51 @@ class OdomAnchor:
         return self.map_T_odom.compose(self._poses[-1])
 
 
+class SettleWatch:
+    """Has the estimate settled? Gate passed, status localised and the correction still, for a while.
+
+    The correction is ``map_T_odom``: where the estimator puts odometry. While it converges (after an
+    initial pose, or in a poorly seen place) it moves; evaluated at the robot's current odometry pose,
+    its spread over the window is how far the estimate of *here* still moves.
+    """
+
+    def __init__(self, settle_s: float, drift_m: float) -> None:
+        self.settle_ns, self.drift_m = int(settle_s * NS), drift_m
+        self._since_ns: int | None = None
+        self._history: deque[tuple[int, Pose2]] = deque()
+        self.reason = "no pose estimate"
+
+    def reset(self, reason: str = "no pose estimate") -> None:
+        self._since_ns, self.reason = None, reason
+        self._history.clear()
+
+    def add(self, stamp_ns: int, gate: GateDecision, localised: bool, map_T_odom: Pose2 | None) -> None:
+        if not gate.ok or not localised or map_T_odom is None:
+            self.reset(gate.reason if not gate.ok else "estimator not localised")
+            return
+        if self._since_ns is None:
+            self._since_ns = stamp_ns
+        self._history.append((stamp_ns, map_T_odom))
+        while self._history and self._history[0][0] < stamp_ns - self.settle_ns:
+            self._history.popleft()
+
+    def settled(self, now_ns: int, odom: Pose2 | None) -> bool:
+        if self._since_ns is None or odom is None or not self._history:
+            return False
+        if now_ns - self._since_ns < self.settle_ns:
+            self.reason = f"settling: gate passed for {(now_ns - self._since_ns) / NS:.1f} s"
+            return False
+        here = np.array([(p.x_m, p.y_m) for p in (t.compose(odom) for _, t in self._history)])
+        # The means of the window's thirds move with a trend or a jump, not with the jitter.
+        means = [part.mean(axis=0) for part in np.array_split(here, 3) if len(part)]
+        drift = max((float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(means)), default=0.0)
+        if drift > self.drift_m:
+            self.reason = f"estimate still moving: {drift * 1e3:.1f} mm in {self.settle_ns / NS:.1f} s"
+            return False
+        self.reason = "settled"
+        return True
+
+
 class MissionCore:
     """The marking mission of one robot."""
 
@@ -187,12 +274,15 @@ class MissionCore:
         self.navigator = Navigator(config.nav)
         self.grid = OccupancyGrid(config.grid)
         self.anchor = OdomAnchor()
+        self.settle = SettleWatch(config.settle_s, config.settle_drift_m)
         self.latch = alerts.AlertLatch(robot)
         self.pose: Pose2 | None = None
         self.velocity = (0.0, 0.0)
         self.now_ns = 0
         self._estimate: PoseEstimate | None = None
         self._todo: list[int] = points_to_do(self.points)
+        self._deferred: dict[int, list[str]] = {}
+        """Points deferred once for their pose (index -> the failures of the first round)."""
         self._attempt: Attempt | None = None
         self._best_m = math.inf
         self._progress_ns = 0
@@ -243,6 +333,7 @@ class MissionCore:
             return self._alert_info("mission.busy", f"cannot load {mission_id}: a mission is running")
         self.points, self.mission_id = list(points), mission_id
         self._todo, self._attempt = points_to_do(self.points), None
+        self._deferred = {}
         self.marked = sum(p.marked for p in self.points if p.is_coord)
         self.failed, self.phase = 0, Phase.IDLE
         self.report_version += 1
@@ -307,6 +398,9 @@ class MissionCore:
         if pose.status != PoseStatus.POSE_STATUS_LOST:
             self.anchor.add_pose(pose)
             self.latch.clear(alerts.POSE_LOST)
+        gate = pose_gate(pose, pose.header.stamp_ns, self.config.marking)
+        localised = pose.status == PoseStatus.POSE_STATUS_LOCALISED
+        self.settle.add(pose.header.stamp_ns, gate, localised, self.anchor.map_T_odom)
 
     def _on_scan(self, scan: LaserScan) -> None:
         pose = self.pose
@@ -342,6 +436,8 @@ class MissionCore:
         if not (hit_front or hit_rear) or self.phase not in (
             Phase.GOTO,
             Phase.ALIGN,
+            Phase.SETTLE,
+            Phase.LOOK,
             Phase.RUNUP,
             Phase.TEXT2,
         ):
@@ -378,6 +474,8 @@ class MissionCore:
         out += {
             Phase.GOTO: self._goto,
             Phase.ALIGN: self._align,
+            Phase.SETTLE: self._settle,
+            Phase.LOOK: self._look,
             Phase.RUNUP: self._runup,
             Phase.TEXT2: self._text2,
             Phase.RECOVER: self._recover,
@@ -408,7 +506,8 @@ class MissionCore:
         att, pose, cfg = self._attempt, self.pose, self.config
         assert att is not None and pose is not None
         point = self.points[att.index]
-        to_point = math.dist((pose.x_m, pose.y_m), (point.x_m, point.y_m))
+        here = (pose.x_m, pose.y_m)
+        to_point = math.dist(here, (point.x_m, point.y_m))
         if to_point < self._best_m - 0.01:
             self._best_m, self._progress_ns = to_point, self.now_ns
         if self.now_ns - self._progress_ns > cfg.progress_timeout_s * NS:
@@ -421,7 +520,7 @@ class MissionCore:
         if to_point < cfg.occupied_check_m and len(self.grid.obstacles_near(point.x_m, point.y_m, 0.12)):
             return [self._stop_cmd(), *self._fail_point("occupied: an obstacle stands on the point")]
         goal = att.run.start_m
-        if math.dist((pose.x_m, pose.y_m), goal) < cfg.arrive_m:
+        if math.dist(here, goal) < cfg.arrive_m:
             self.phase = Phase.ALIGN
             return self._align()
         cmd = self.navigator.step(
@@ -439,15 +538,45 @@ class MissionCore:
         if abs(err) < self.config.align_tol_rad and abs(self.velocity[1]) < 0.05:
             if not self._run_up_clear(att.run):
                 return [self._stop_cmd(), *self._retry("run-up blocked by an obstacle")]
-            gate = pose_gate(self._estimate, self.now_ns, self.config.marking)
-            if not gate.ok:
-                return [self._stop_cmd(), *self._retry(gate.reason)]
-            self.phase = Phase.RUNUP
-            return self._runup()
+            self.phase, att.still_from_ns = Phase.SETTLE, self.now_ns
+            if att.settle_from_ns is None:
+                att.settle_from_ns = self.now_ns
+            return self._settle()
         w = float(np.clip(2.0 * err, -0.8, 0.8))
         if abs(w) < 0.06:
             w = math.copysign(0.06, err)
         return [self._vel(0.0, w)]
+
+    def _settle(self) -> list[Output]:
+        """Stand aligned until the estimate has settled (bounded), then ask the gate once more."""
+        att, cfg = self._attempt, self.config
+        assert att is not None and att.settle_from_ns is not None
+        odom = self.anchor.odom_at(self.now_ns)
+        if not self.settle.settled(self.now_ns, odom):
+            if self.now_ns - att.settle_from_ns > cfg.settle_timeout_s * NS:
+                reason = f"pose not settled in {cfg.settle_timeout_s:.0f} s: {self.settle.reason}"
+                return [self._stop_cmd(), *self._retry(reason, pose=True)]
+            if cfg.settle_still_s and self.now_ns - att.still_from_ns > cfg.settle_still_s * NS:
+                assert self.pose is not None
+                self.phase, att.look_left_rad, att.look_yaw_rad = Phase.LOOK, 2 * math.pi, self.pose.yaw_rad
+                return self._look()
+            return [self._stop_cmd()]
+        gate = pose_gate(self._estimate, self.now_ns, cfg.marking)
+        if not gate.ok:
+            return [self._stop_cmd(), *self._retry(gate.reason, pose=True)]
+        self.phase = Phase.RUNUP
+        return self._runup()
+
+    def _look(self) -> list[Output]:
+        """One full turn in place: every wall and pillar around in view of the laser once."""
+        att, pose = self._attempt, self.pose
+        assert att is not None and pose is not None
+        att.look_left_rad -= abs(float(wrap_angle(pose.yaw_rad - att.look_yaw_rad)))
+        att.look_yaw_rad = pose.yaw_rad
+        if att.look_left_rad <= 0:
+            self.phase = Phase.ALIGN  # and then settle again
+            return [self._stop_cmd()]
+        return [self._vel(0.0, LOOK_RADPS)]
 
     def _runup(self) -> list[Output]:
         att, pose, mk = self._attempt, self.pose, self.config.marking
@@ -472,7 +601,7 @@ class MissionCore:
         if should_trigger(head, vel, target, mk):
             gate = pose_gate(self._estimate, self.now_ns, mk)
             if not gate.ok:
-                return [self._stop_cmd(), *self._retry(gate.reason)]
+                return [self._stop_cmd(), *self._retry(gate.reason, pose=True)]
             ink = head + vel * mk.printer_delay_s
             att.marked_xy_m = (float(ink[0]), float(ink[1]))
             out.append(self._print(point.symbol, str(point.id), att.run.yaw_rad, 0.0))
@@ -532,9 +661,8 @@ class MissionCore:
         if dirs is None and self.pose is not None:
             dirs = (math.atan2(point.y_m - self.pose.y_m, point.x_m - self.pose.x_m),) * 2
         yaw = dirs[0] if dirs else 0.0
-        self._attempt = Attempt(
-            index, yaw, 1, run_up((point.x_m, point.y_m), yaw, point.text1, self.config.marking)
-        )
+        run = run_up((point.x_m, point.y_m), yaw, point.text1, self.config.marking)
+        self._attempt = Attempt(index, yaw, 1, run, failures=list(self._deferred.get(index, [])))
         self._start_attempt()
         return [self._status("")]
 
@@ -551,19 +679,35 @@ class MissionCore:
         self._best_m, self._progress_ns = math.inf, self.now_ns
         self.navigator.reset()
 
-    def _retry(self, reason: str) -> list[Output]:
-        """This direction failed: the opposite one next (seed §5.4.3), then the point fails."""
+    def _retry(self, reason: str, pose: bool = False) -> list[Output]:
+        """This direction failed: the opposite one next (seed §5.4.3), then the point fails; a
+        point failed for its pose only is first deferred by ``defer_points`` points, once."""
         att = self._attempt
         assert att is not None
         att.failures.append(reason)
+        att.pose_failures += pose
+        n = self.config.defer_points
+        if att.number >= 2 and att.pose_failures == 2 and n > 0 and att.index not in self._deferred:
+            return self._defer(att, n, reason)
         if att.number >= 2:
             return self._fail_point("; ".join(att.failures))
         point = self.points[att.index]
         yaw = float(wrap_angle(att.yaw_rad + math.pi))
         run = run_up((point.x_m, point.y_m), yaw, point.text1, self.config.marking)
         self._attempt = Attempt(att.index, yaw, 2, run, failures=att.failures)
+        self._attempt.pose_failures = att.pose_failures
         self._start_attempt()
         return []
+
+    def _defer(self, att: Attempt, n: int, reason: str) -> list[Output]:
+        """Try the point again ``n`` points later (the estimate improves on the way there and back:
+        after the operator's first click in a corner, the first point's estimate may not settle)."""
+        self._deferred[att.index] = list(att.failures)
+        self._todo.pop(0)
+        self._todo.insert(min(n, len(self._todo)), att.index)
+        self._attempt = None
+        status = self._status(f"point {self.points[att.index].id} deferred: {reason}")
+        return [status, *self._next_point()]
 
     def _run_up_clear(self, run: RunUp) -> bool:
         ts = np.linspace(0.0, run.length_m + 0.4, 30)
