@@ -13,12 +13,13 @@ from pathlib import Path
 
 import pytest
 
+from sextant.drivers.sim.venues.common import write_venue
+from sextant.drivers.sim.venues.hall import make_hall
 from sextant.schemas import InitialPose
 from tests.conftest import ROOT, Processes, read_line_with, wait_for
 from tests.fleet.deployed import SEXTANT, Deployed
 from tests.fleet.netns import Fabric
 
-VENUE = ROOT / "out" / "demo" / "venue"
 ZPEER = ROOT / "tests" / "deploy" / "zpeer.py"
 START = [121.2, 17.5, 0.0]
 
@@ -36,13 +37,12 @@ class Counter:
 
 @pytest.mark.fleet
 @pytest.mark.timeout(240)
-@pytest.mark.skipif(
-    not (VENUE / "map.dxf").exists(), reason="no demo venue (make demo, or sextant sim make-hall)"
-)
 def test_the_robot_keeps_estimating_through_a_link_cut(
     fabric: Fabric, procs: Processes, tmp_path: Path
 ) -> None:
-    extra = {"sim": {"venue": str(VENUE), "start": START}, "estimator": {"map_path": str(VENUE / "map.dxf")}}
+    venue = tmp_path / "hall"
+    write_venue(venue, make_hall(seed=1000))  # the demo's hall: START is where the demo's robot stands
+    extra = {"sim": {"venue": str(venue), "start": START}, "estimator": {"map_path": str(venue / "map.dxf")}}
     fleet = Deployed(fabric, procs, tmp_path, robot_extra=extra)
     fleet.start_base()
     fleet.start_robot("r1")

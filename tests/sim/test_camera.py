@@ -27,6 +27,9 @@ DICTIONARY = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_4X4_50)
 
 def detector(refine: bool = False) -> cv2.aruco.ArucoDetector:
     params = cv2.aruco.DetectorParameters()
+    # As the docking service sets it (services/docking/markers.py): with OpenCV's default 0.125 the
+    # white margin's outline, nested around the code, can make the detector drop the code itself.
+    params.minMarkerDistanceRate = 0.0
     if refine:
         params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX
     return cv2.aruco.ArucoDetector(DICTIONARY, params)
@@ -61,7 +64,8 @@ def test_marker_detected_across_the_lux_range_at_one_to_two_metres(camera: Docki
             frame = camera.measure(k, facing(camera, distance_m, lateral_m=0.03 * k, yaw_rad=0.05 * (k - 1)))
             assert (frame.encoding, frame.width, frame.height) == ("jpeg", 640, 480)
             _, ids, _ = find.detectMarkers(decode(frame.data))
-            assert ids is not None and list(ids.ravel()) == [0], (lux, distance_m, k)
+            # the code, possibly twice (its outline and the margin's): the docking service keeps one
+            assert ids is not None and set(ids.ravel()) == {0}, (lux, distance_m, k)
 
 
 def test_pose_from_solvepnp_matches_the_rendered_truth_at_one_metre(camera: DockingCamera) -> None:
