@@ -87,3 +87,46 @@ def test_pure_pursuit_pi_converges_onto_the_line(lateral_m: float, yaw_deg: floa
     assert cmd.arrived and t < 20.0
     assert abs(p.y_m - c.line_offset_m) < 0.005
     assert abs(math.degrees(float(wrap_angle(p.yaw_rad - math.pi)))) < 1.0
+
+
+def _drive_with_late_shift(c: ControlConfig, shift_m: float) -> Pose2:
+    """Drive the controller from the centre of the line; when the robot is 0.2 m from the goal its
+    estimate jumps ``shift_m`` sideways (what a marker yaw estimate does as the marker comes closer).
+    Returns the true pose at arrival."""
+    controller = PurePursuitPi(c)
+    p = Pose2(2.2, c.line_offset_m, math.pi)
+    offset = 0.0
+    for _ in range(1000):
+        if p.x_m < c.goal_distance_m + 0.2:
+            offset = shift_m
+        cmd = controller.step(Pose2(p.x_m, p.y_m + offset, p.yaw_rad), 0.04)
+        if cmd.arrived:
+            return p
+        p = Pose2(
+            p.x_m + cmd.linear_mps * 0.04 * math.cos(p.yaw_rad),
+            p.y_m + cmd.linear_mps * 0.04 * math.sin(p.yaw_rad),
+            p.yaw_rad + cmd.angular_radps * 0.04,
+        )
+    raise AssertionError("never arrived")
+
+
+def test_shrinking_lookahead_steers_out_a_late_lateral_error() -> None:
+    shrinking = ControlConfig()
+    fixed = ControlConfig(min_lookahead_m=ControlConfig().lookahead_m)
+    late = _drive_with_late_shift(shrinking, 0.03)
+    fixed_late = _drive_with_late_shift(fixed, 0.03)
+    # The estimate says the robot is 30 mm left of where it is: on the estimated line it is 30 mm right.
+    assert abs((late.y_m - shrinking.line_offset_m) + 0.03) < 0.005
+    assert abs((fixed_late.y_m - fixed.line_offset_m) + 0.03) > 0.01  # the fixed circle leaves it
+
+
+@pytest.mark.parametrize("lateral_m", [0.25, -0.25])
+def test_far_off_the_line_the_robot_never_aims_more_than_the_approach_limit(lateral_m: float) -> None:
+    c = ControlConfig()
+    controller = PurePursuitPi(c)
+    robot = Pose2(2.2, c.line_offset_m + lateral_m, math.pi)
+    aim = robot.yaw_rad + controller.heading_error_rad(robot)
+    off_line = float(wrap_angle(aim - math.pi))
+    assert abs(off_line) == pytest.approx(c.max_approach_rad)
+    # Heading pi + d moves the robot by -sin(d) in y: towards the line when d has the offset's sign.
+    assert math.copysign(1.0, off_line) == math.copysign(1.0, lateral_m)

@@ -22,11 +22,19 @@ class ControlConfig:
     line_offset_m: float = 0.0355
     goal_distance_m: float = 1.30
     lookahead_m: float = 0.30
+    min_lookahead_m: float = 0.08
+    """Inside the last look-ahead the circle shrinks with the remaining distance down to this, so that the
+    last of the lateral error (the estimate still moves as the marker comes closer) is steered out before
+    the goal instead of being left for the arrival."""
     max_linear_mps: float = 0.625
     """The seed's safety cap."""
     cruise_mps: float = 0.25
     """Speed along the line: the approach takes ~5 s of the 20 s, and every frame is sharp enough."""
     min_linear_mps: float = 0.03
+    max_approach_rad: float = math.radians(15.0)
+    """The heading aimed at stays within this of the line's: however far off the line the estimate puts
+    the robot (a wild marker yaw in a shadow reads 10°, 200 mm at 2 m), it never turns the camera so far
+    that the marker leaves the view or blurs away."""
     max_angular_radps: float = 0.15
     """Turn rate cap: at 33 ms exposure (the camera's maximum, reached below ~100 lux) 0.15 rad/s smears
     the image by 2.7 px, which the detector still reads; 1 rad/s smears 18 px and loses the marker."""
@@ -48,16 +56,20 @@ class ControlConfig:
         for name in (
             "goal_distance_m",
             "lookahead_m",
+            "min_lookahead_m",
             "max_linear_mps",
             "cruise_mps",
             "max_angular_radps",
             "decel_mps2",
             "max_align_radps",
+            "max_approach_rad",
         ):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"{name}: must be positive")
         if not 0.0 <= self.min_linear_mps < self.max_linear_mps:
             raise ValueError("min_linear_mps: must be in [0, max_linear_mps)")
+        if self.min_lookahead_m > self.lookahead_m:
+            raise ValueError("min_lookahead_m: must not exceed lookahead_m")
         if self.cruise_mps > self.max_linear_mps:
             raise ValueError("cruise_mps: must not exceed max_linear_mps")
         for name in (
@@ -85,8 +97,15 @@ def lookahead_intersections(
     return [robot_x_m - half, robot_x_m + half]
 
 
+def lookahead_m(robot: Pose2, config: ControlConfig) -> float:
+    """The look-ahead radius: ``lookahead_m`` until the goal is that near, then the remaining distance,
+    floored at ``min_lookahead_m``."""
+    remaining = robot.x_m - config.goal_distance_m
+    return min(config.lookahead_m, max(config.min_lookahead_m, remaining))
+
+
 def goal_point(robot: Pose2, config: ControlConfig) -> tuple[float, float]:
-    """The Pure Pursuit goal point on the reference line.
+    """The Pure Pursuit goal point on the reference line (look-ahead radius from :func:`lookahead_m`).
 
     Of the two intersections the one nearer the docking goal is taken, among those not behind the robot
     (the rail continues past the goal, so inside the last look-ahead the point runs on along it). When
@@ -94,11 +113,10 @@ def goal_point(robot: Pose2, config: ControlConfig) -> tuple[float, float]:
     towards the goal.
     """
     line_y, goal_x = config.line_offset_m, config.goal_distance_m
-    points = [
-        x for x in lookahead_intersections(robot.x_m, robot.y_m, line_y, config.lookahead_m) if x <= robot.x_m
-    ]
+    radius_m = lookahead_m(robot, config)
+    points = [x for x in lookahead_intersections(robot.x_m, robot.y_m, line_y, radius_m) if x <= robot.x_m]
     if not points:
-        return robot.x_m - config.lookahead_m, line_y
+        return robot.x_m - radius_m, line_y
     return min(points, key=lambda x: abs(x - goal_x)), line_y
 
 
@@ -122,8 +140,12 @@ class PurePursuitPi:
         return robot.x_m - self.config.goal_distance_m
 
     def heading_error_rad(self, robot: Pose2) -> float:
+        """The turn onto the goal point, its direction kept within ``max_approach_rad`` of the line's."""
         gx, gy = goal_point(robot, self.config)
-        return float(wrap_angle(math.atan2(gy - robot.y_m, gx - robot.x_m) - robot.yaw_rad))
+        off_line = float(wrap_angle(math.atan2(gy - robot.y_m, gx - robot.x_m) - math.pi))
+        limit = self.config.max_approach_rad
+        aim = math.pi + max(-limit, min(limit, off_line))
+        return float(wrap_angle(aim - robot.yaw_rad))
 
     def step(self, robot: Pose2, dt_s: float) -> Command:
         c = self.config
@@ -138,9 +160,14 @@ class PurePursuitPi:
         v = min(v, c.cruise_mps, c.max_linear_mps, math.sqrt(2.0 * c.decel_mps2 * remaining))
         w = _clamp(c.kp_angular_per_s * alpha + c.ki_angular_per_s2 * self._int_heading, c.max_angular_radps)
         # Regulated pure pursuit: slow down where the path bends more than the turn-rate cap allows.
-        curvature = 2.0 * abs(math.sin(alpha)) / c.lookahead_m
+        curvature = 2.0 * abs(math.sin(alpha)) / lookahead_m(robot, c)
         if curvature > 1e-9:
             v = min(v, c.max_angular_radps / curvature)
+        # Slow down enough that the turn-rate cap can still steer the lateral error out before the goal
+        # (an S-curve of two arcs that moves ``e`` sideways within ``d`` has curvature ~4 e / d²).
+        lateral = abs(robot.y_m - c.line_offset_m)
+        if lateral > 1e-4:
+            v = min(v, c.max_angular_radps * remaining**2 / (4.0 * lateral))
         v = max(v, c.min_linear_mps) * max(math.cos(alpha), 0.0)
         return Command(v, w, False)
 

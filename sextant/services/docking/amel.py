@@ -150,6 +150,10 @@ class PoseFilterConfig:
     gyro_noise_radps_per_sqrt_hz: float = 0.0005
     gyro_bias_walk_radps_per_sqrt_s: float = 2e-5
     initial_bias_std_radps: float = 0.005
+    heading_walk_rad_per_sqrt_s: float = 0.0
+    """Forgetting of the heading relative to the marker, beyond the gyro's own noise, so that near views
+    could outweigh the far ones of the start. Off: on the tuning seeds it did not help (0.003 rad/√s left
+    the arrival no better, once worse), since the near views carry pose-dependent biases of their own."""
     range_bias_fraction: float = 0.005
     """Systematic range error of the marker after the edge fit (clipped whites, a few tenths of a %)."""
     lateral_bias_fraction: float = 0.001
@@ -183,8 +187,9 @@ class PoseFilterConfig:
                 raise ValueError(f"{name}: must be positive")
         if self.max_yaw_repeats < 1.0:
             raise ValueError("max_yaw_repeats: must be >= 1")
-        if self.slip_fraction < 0.0 or self.gyro_bias_walk_radps_per_sqrt_s < 0.0:
-            raise ValueError("slip_fraction and gyro_bias_walk_radps_per_sqrt_s: must be >= 0")
+        for name in ("slip_fraction", "gyro_bias_walk_radps_per_sqrt_s", "heading_walk_rad_per_sqrt_s"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name}: must be >= 0")
         if self.reinit_after_rejections < 1:
             raise ValueError("reinit_after_rejections: must be >= 1")
 
@@ -262,6 +267,7 @@ class PoseEkf:
         speed_var = c.speed_noise_mps_per_sqrt_hz**2 / dt_s + (c.slip_fraction * speed_mps) ** 2
         rate_var = c.gyro_noise_radps_per_sqrt_hz**2 / dt_s
         q = g @ np.diag([speed_var, rate_var]) @ g.T
+        q[2, 2] += c.heading_walk_rad_per_sqrt_s**2 * dt_s
         q[3, 3] = c.gyro_bias_walk_radps_per_sqrt_s**2 * dt_s
         self.p = f @ self.p @ f.T + q
 
