@@ -20,6 +20,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from sextant.errors import CommandError
+from sextant.paths import inside_git_tree
 
 CA_NAME = "ca"
 CA_COMMON_NAME = "sextant-fleet-ca"
@@ -62,16 +63,9 @@ def _openssl(*args: str) -> None:
         raise CommandError(f"openssl {args[0]} failed: {done.stderr.strip().splitlines()[-1:]}")
 
 
-def _inside_git_tree(path: Path) -> Path | None:
-    for parent in [path, *path.parents]:
-        if (parent / ".git").exists():
-            return parent
-    return None
-
-
 def _private_dir(directory: Path, allow_in_repository: bool) -> Path:
     directory = directory.expanduser().resolve()
-    repo = _inside_git_tree(directory)
+    repo = inside_git_tree(directory)
     if repo is not None and not allow_in_repository:
         raise CommandError(
             f"{directory} is inside the Git work tree {repo}: keys must not go into a repository"

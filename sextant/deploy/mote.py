@@ -83,7 +83,6 @@ class Bridge:
         self.robot = robot
         self.local = local
         self.remote = remote
-        self.forwarded = 0
 
     def _open_remote(self, stop: threading.Event) -> zenoh.Session | None:
         """The session over the radio; the TLS handshake alone takes most of a minute at 60 B/s."""
@@ -125,7 +124,6 @@ class Bridge:
                         congestion_control=compact.COMPACT.congestion_control, express=True,
                     )  # fmt: skip
                 publishers[key].put(sample.payload)
-                self.forwarded += 1
             for sub in subs:
                 sub.undeclare()
 

@@ -46,10 +46,6 @@ class Account:
     role: str
     hash: str
 
-    @property
-    def may_command(self) -> bool:
-        return self.role == "operator"
-
 
 def hash_password(password: str, salt: bytes | None = None) -> str:
     salt = salt if salt is not None else secrets.token_bytes(16)
@@ -138,13 +134,6 @@ def write_accounts(path: Path, accounts: dict[str, Account]) -> None:
     with os.fdopen(fd, "w") as f:
         f.write(format_accounts(accounts))
     os.replace(tmp, path)
-
-
-def inside_git_tree(path: Path) -> Path | None:
-    for parent in [path, *path.parents]:
-        if (parent / ".git").exists():
-            return parent
-    return None
 
 
 @dataclass

@@ -13,6 +13,7 @@ import sys
 from pathlib import Path
 
 from sextant.errors import CommandError
+from sextant.paths import inside_git_tree
 from sextant.services.ui import accounts as acc
 
 
@@ -34,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _path(args: argparse.Namespace) -> Path:
     path = args.file.expanduser().absolute()
-    repo = acc.inside_git_tree(path.parent)
+    repo = inside_git_tree(path.parent)
     if repo is not None:
         raise CommandError(
             f"{path} is inside the Git work tree {repo}: accounts must not go into a repository"

@@ -32,6 +32,7 @@ from typing import Any
 
 from google.protobuf.message import Message
 
+from sextant.paths import inside_git_tree
 from sextant.schemas import (
     Alert,
     Battery,
@@ -111,9 +112,10 @@ class UiConfig:
 
 def demo_accounts(data_dir: Path) -> Path:
     """Without an accounts file: one operator ``operator`` whose random password is in
-    ``<data_dir>/ui-password`` (mode 0600), for the embedded demo. Never inside a repository."""
+    ``<data_dir>/ui-password`` (mode 0600), for the embedded demo. Never inside a repository's tracked
+    tree (a git-ignored folder such as ``out/`` is allowed)."""
     data_dir = data_dir.resolve()
-    repo = acc.inside_git_tree(data_dir)
+    repo = inside_git_tree(data_dir)
     if repo is not None and not _git_ignored(repo, data_dir):
         raise ConfigError(
             f"[ui] accounts is not set and the data dir {data_dir} is inside the repository {repo}: "

@@ -1,9 +1,10 @@
 """The HTTP side of the operator's page: the page itself, login and logout, the state, the websocket,
 and the command endpoint.
 
-Sessions ride in an ``HttpOnly; SameSite=Strict`` cookie (``Secure`` under TLS). Requests that change
-something must be JSON (a cross-site form cannot send that without the page's consent) and, when the
-browser names an ``Origin``, come from the page's own origin; the page may not be framed.
+Sessions ride in an ``HttpOnly; SameSite=Strict`` cookie (``Secure`` under TLS). Commands (``/api/command``)
+must be JSON (a cross-site form cannot send that without the page's consent); every request that changes
+something (commands, login, logout) must, when the browser names an ``Origin``, come from the page's own
+origin; the page may not be framed.
 """
 
 from __future__ import annotations
