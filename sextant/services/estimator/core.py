@@ -101,6 +101,15 @@ class EstimatorConfig:
     """... or per this much turn (the beam grid moves over a far pillar by a spacing per 0.5 deg)."""
     min_view_weight: float = 0.02
 
+    def odometry_noise(self, delta: np.ndarray) -> gtsam.noiseModel.Base:
+        """The noise of the odometry step ``delta`` (x, y, yaw in the previous pose's frame)."""
+        return fx.odometry_noise(
+            math.hypot(delta[0], delta[1]),
+            delta[2],
+            (self.odom_sigma_per_m, self.odom_sigma_per_rad, self.odom_sigma_floor_m),
+            self.odom_yaw_sigma_per_m,
+        )
+
     def validate(self) -> None:
         for name in ("lag_s", "odom_sigma_per_m", "odom_sigma_per_rad", "odom_sigma_floor_m"):
             if not getattr(self, name) > 0:
@@ -352,13 +361,7 @@ class EstimatorCore:
         assert self._graph is not None and self._last is not None
         _, odom_prev, pose_prev, cov_prev = self._last
         delta = relative_poses(odom_prev, odom_now[None])[0]
-        cfg = self.config
-        noise = fx.odometry_noise(
-            math.hypot(delta[0], delta[1]),
-            delta[2],
-            (cfg.odom_sigma_per_m, cfg.odom_sigma_per_rad, cfg.odom_sigma_floor_m),
-            cfg.odom_yaw_sigma_per_m,
-        )
+        noise = self.config.odometry_noise(delta)
         self._graph.key += 1
         k = self._graph.key
         factors.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), _pose2(delta), noise))

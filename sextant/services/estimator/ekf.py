@@ -76,13 +76,7 @@ class EkfCore(EstimatorCore):
         assert self._last is not None
         _, odom_prev, pose_prev, cov_prev = self._last
         delta = relative_poses(odom_prev, odom_now[None])[0]
-        cfg = self.config
-        noise = fx.odometry_noise(
-            math.hypot(delta[0], delta[1]),
-            delta[2],
-            (cfg.odom_sigma_per_m, cfg.odom_sigma_per_rad, cfg.odom_sigma_floor_m),
-            cfg.odom_yaw_sigma_per_m,
-        )
+        noise = self.config.odometry_noise(delta)
         pred = _compose(pose_prev, delta)
         cov = _to_local(_propagate(cov_prev, pose_prev, delta), pred[2]) + np.diag(
             np.asarray(noise.sigmas()) ** 2
