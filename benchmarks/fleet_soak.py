@@ -3,7 +3,9 @@ network namespaces, records flowing from every robot while one robot's link afte
 
 ``sudo python benchmarks/fleet_soak.py --duration-s 1800 --json out/fleet_soak.json``
 
-Every ``--cut-every-s`` the next robot (in turn) loses its link for ``--cut-s``. Printed: per robot the
+Every ``--cut-every-s`` the next robot (in turn) loses its link for ``--cut-s``; ``--fallback`` adds a
+480 bit/s fallback radio per robot (its mote bridge, the base's fallback router), whose long lease once
+made recovery after a cut slow. Printed: per robot the
 records sent (stored in its outbox), received (stored by the base), lost, duplicated; and per
 reconnection the recovery time: from the link coming back until the base holds every record the robot
 had stored before that moment. Targets: 0 lost, 0 duplicated, recovery within 2 s. Needs root and
@@ -31,6 +33,7 @@ from tests.fleet.deployed import Deployed, stored
 from tests.fleet.netns import Fabric, available
 
 TARGET_RECOVERY_S = 2.0
+FALLBACK_RATE_BIT_S = 480
 
 
 @dataclass
@@ -75,7 +78,9 @@ def soak(args: argparse.Namespace) -> dict:
     logs = {name: RobotLog() for name in robots}
     started = time.monotonic()
     try:
-        with Fabric(robots=args.robots) as fabric:
+        with Fabric(robots=args.robots, narrow=args.fallback) as fabric:
+            for radio in fabric.narrow_links:
+                radio.shape(FALLBACK_RATE_BIT_S)
             fleet = Deployed(fabric, procs, tmp)
             fleet.start_base()
             for name in robots:
@@ -147,6 +152,7 @@ def soak(args: argparse.Namespace) -> dict:
             "cut_every_s": args.cut_every_s,
             "cut_s": args.cut_s,
             "link": "veth, TLS between routers",
+            "fallback_radio": f"veth tbf {FALLBACK_RATE_BIT_S} bit/s, mote bridge" if args.fallback else None,
             "target_recovery_s": TARGET_RECOVERY_S,
             "commit": _commit(Path(__file__).resolve().parent.parent),
             "wall_clock_s": time.monotonic() - started,
@@ -178,6 +184,9 @@ def main() -> int:
     parser.add_argument("--rate-hz", type=float, default=2.0, help="records per second per robot")
     parser.add_argument("--cut-every-s", type=float, default=60.0)
     parser.add_argument("--cut-s", type=float, default=20.0)
+    parser.add_argument("--fallback", action="store_true",
+                        help=f"also a {FALLBACK_RATE_BIT_S} bit/s fallback radio per robot, its mote bridge, "
+                             "and the base's fallback router")  # fmt: skip
     parser.add_argument("--json", type=Path)
     args = parser.parse_args()
     if args.cut_s >= args.cut_every_s:

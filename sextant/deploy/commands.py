@@ -2,8 +2,10 @@
 
 ``deploy install`` writes a host's systemd units, its configuration (``/etc/sextant/sextant.toml``, kept
 if it exists) and identity (``/etc/sextant/sextant.env``), copies its certificates, and enables the
-role's target. ``--root DIR`` writes under DIR instead of ``/`` (and enables with
-``systemctl --root``), for images and tests.
+role's target; a robot given ``--fallback`` (the base over the fallback radio) also gets the bridge's
+unit (``sextant-mote.service``, wanted by the target) and a ``[mote]`` table, a base given
+``--fallback-interface`` its router on that radio (``sextant-router-fallback.service``). ``--root DIR`` writes
+under DIR instead of ``/`` (and enables with ``systemctl --root``), for images and tests.
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ from pathlib import Path
 
 from sextant.deploy import certs, fleet, mote, router, toml, units
 from sextant.errors import CommandError
+from sextant.services.bus.config import ConfigError, from_table
 
 log = logging.getLogger(__name__)
 DEFAULT_PKI = Path("~/.local/share/sextant/pki")
@@ -43,13 +46,24 @@ def _register_deploy(sub: argparse._SubParsersAction) -> None:
         help="the base's endpoints robots reach, comma-separated, primary first",
     )
     i.add_argument("--fleet", default="", help="base: the robots allowed in, comma-separated")
+    i.add_argument(
+        "--fallback",
+        default="",
+        help="robot: the base over the fallback radio (tls/HOST:PORT); adds the bridge's unit",
+    )
+    i.add_argument(
+        "--fallback-interface",
+        default="",
+        help="the fallback radio's interface (robot: with --fallback; base: adds its fallback router)",
+    )
     i.add_argument("--pki", type=Path, help="copy ca.pem and this host's pair from this directory")
     i.add_argument("--python", type=Path, default=Path(sys.executable), help="interpreter the units run")
     i.add_argument("--force", action="store_true", help="overwrite an existing sextant.toml")
     i.set_defaults(func=cmd_install)
     r = deploy.add_parser("router", help="run this host's Zenoh router ([router] of the config)")
     r.add_argument("--config", required=True, type=Path)
-    r.set_defaults(func=lambda args: router.main(args.config))
+    r.add_argument("--table", default="router", help="the table to run (the base's fallback_router)")
+    r.set_defaults(func=lambda args: router.main(args.config, args.table))
     m = deploy.add_parser("mote", help="run a robot's fallback-radio bridge ([mote] of the config)")
     m.add_argument("--config", required=True, type=Path)
     m.add_argument("--robot", required=True, help="this robot's name")
@@ -93,11 +107,32 @@ def _split(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
 
+def _mote_table(args: argparse.Namespace) -> dict[str, list[str]] | None:
+    """The robot's ``[mote]`` table of ``--fallback`` and ``--fallback-interface`` (None without one)."""
+    if args.role == "base" and args.fallback:
+        raise CommandError("--fallback: only a robot runs the bridge (a base takes --fallback-interface)")
+    if args.role == "base" or (not args.fallback and not args.fallback_interface):
+        return None
+    table = {"connect": _split(args.fallback), "interfaces": _split(args.fallback_interface)}
+    try:
+        from_table(mote.MoteConfig, table, "--fallback/--fallback-interface")
+    except ConfigError as exc:
+        raise CommandError(str(exc)) from None
+    if not all(endpoint.startswith("tls/") for endpoint in table["connect"]):
+        raise CommandError(f"--fallback: {args.fallback!r} is not a tls/ endpoint")
+    return table
+
+
 def cmd_install(args: argparse.Namespace) -> int:
     services = _split(args.services) if args.services else units.ROLE_SERVICES[args.role]
-    plan = units.UnitPlan(args.role, services, python=args.python.absolute())
+    mote_table = _mote_table(args)
+    radio = _split(args.fallback_interface) if args.role == "base" else []
+    plan = units.UnitPlan(args.role, services, python=args.python.absolute(), mote=mote_table is not None,
+                          fallback_router=bool(radio))  # fmt: skip
     try:
-        fleet_plan = fleet.FleetPlan(base_endpoints=_split(args.base), robots=_split(args.fleet))
+        fleet_plan = fleet.FleetPlan(
+            base_endpoints=_split(args.base), robots=_split(args.fleet), fallback_interfaces=radio
+        )
         fleet_plan.validate()
         unit_files = units.units(plan)
     except ValueError as exc:
@@ -109,7 +144,7 @@ def cmd_install(args: argparse.Namespace) -> int:
     unit_dir.mkdir(parents=True, exist_ok=True)
     for name, text in unit_files.items():
         (unit_dir / name).write_text(text)
-    _write_config(root, args, plan, fleet_plan)
+    _write_config(root, args, plan, fleet_plan, mote_table)
     owner = _make_user(root, plan) if plan.user else None
     if args.pki is not None:
         target = _under(root, units.CONFIG_DIR / "pki")
@@ -121,16 +156,24 @@ def cmd_install(args: argparse.Namespace) -> int:
 
 
 def _write_config(
-    root: Path, args: argparse.Namespace, plan: units.UnitPlan, fleet_plan: fleet.FleetPlan
+    root: Path,
+    args: argparse.Namespace,
+    plan: units.UnitPlan,
+    fleet_plan: fleet.FleetPlan,
+    mote_table: dict[str, list[str]] | None,
 ) -> None:
     pki = fleet.Pki(units.CONFIG_DIR / "pki", args.robot)
     make = fleet.base_config if args.role == "base" else fleet.robot_config
     document = make(fleet_plan, pki, units.STATE_DIR)
+    if mote_table is not None:
+        document["mote"] = mote_table
     config = _under(root, plan.config)
     config.parent.mkdir(parents=True, exist_ok=True)
     _under(root, plan.environment).write_text(f"SEXTANT_ROBOT={args.robot}\n")
     if config.exists() and not args.force:
         print(f"kept the existing {config} (--force replaces it)")
+        if mote_table is not None and "[mote]" not in config.read_text():
+            print(f"note: {config} has no [mote] table; sextant-mote.service needs one (or --force)")
         return
     config.write_text(
         toml.dumps(document, f"Sextant {args.role} {args.robot!r}: written by `sextant deploy install`.")

@@ -11,6 +11,10 @@ publish commands (``mission_cmd``, ``initial_pose``) even under its own prefix, 
 own keys and the base's; the base (its loopback services, or a holder of the ``base`` certificate) may
 do everything; anyone else can do nothing (``default_permission = "deny"``).
 
+With a fallback radio (``FleetPlan.fallback_interfaces``) the base runs a second router for it
+(``[fallback_router]``: same TLS and access control, the radio's long lease and size filter), which the
+robots' mote bridges reach; the main router keeps the short lease that brings a broad link back fast.
+
 Each file holds a ``[bus]`` table for the services (:class:`~sextant.services.bus.session.BusConfig`)
 and a ``[router]`` table of the same shape for ``sextant deploy router``.
 """
@@ -40,11 +44,16 @@ DECLARATIONS = [
 ]  # fmt: skip
 SUBSCRIPTIONS = ["declare_subscriber", "declare_queryable", "declare_liveliness_subscriber"]
 BASE_CN = "base"
+FALLBACK_PORT = 7449
+"""The base's fallback router's TLS port (the robots' mote bridges come in there)."""
 FALLBACK_KEYS = ("low_pass_filter", "transport/link/tx/lease", "transport/unicast/accept_timeout")
-"""What the base router takes of :func:`~sextant.deploy.compact.constrained_link_settings` when robots
-also reach it over a fallback radio. Each side expires the other after the lease the *other* advertises:
-the base still notices a silent robot within the robot's lease, while a robot's router notices a lost
-base at its next send (answered with a reset) or after the base's long lease."""
+"""What the base's fallback router takes of :func:`~sextant.deploy.compact.constrained_link_settings`.
+
+A router of its own, not the base's main one: each side of a Zenoh link expires the other after the
+lease the *other* advertises, and one router advertises one lease on all its links. With the long lease
+the radio needs on the main router, a robot's router kept its dead session to the base through a broad
+link's cut and recovered ~50 s after the link came back (0.7 s with the 3 s lease; measured with a 60 s
+cut, ``tests/fleet``)."""
 
 
 @dataclass
@@ -86,9 +95,11 @@ class FleetPlan:
     """A robot's router retries a lost base at most this far apart (Zenoh's default backs off to 4 s),
     so records flow again within about this long of the link coming back."""
     fallback_interfaces: list[str] = field(default_factory=list)
-    """The base's interfaces on a fallback radio of a few hundred bit/s (the robots' mote bridges come
-    in there): nothing over 96 B leaves by them, handshakes may take minutes, and the base router
-    advertises a long lease so that its keep-alives do not fill them."""
+    """The base's interfaces on a fallback radio of a few hundred bit/s: the base then also runs a
+    fallback router (``[fallback_router]``, on ``fallback_port``) where the robots' mote bridges come in:
+    nothing over 96 B leaves by those interfaces, handshakes may take minutes, and it advertises a long
+    lease so that its keep-alives do not fill them."""
+    fallback_port: int = FALLBACK_PORT
 
     def validate(self) -> None:
         if not self.base_endpoints:
@@ -174,10 +185,7 @@ def base_config(plan: FleetPlan, pki: Pki, data_dir: Path) -> dict[str, Any]:
     plan.validate()
     local = f"tcp/127.0.0.1:{plan.base_local_port}"
     router_zenoh = {**_common(plan), **tls_settings(pki, listen=True), "access_control": access_control(plan)}
-    if plan.fallback_interfaces:
-        narrow = compact.constrained_link_settings(plan.fallback_interfaces)
-        router_zenoh.update({key: narrow[key] for key in FALLBACK_KEYS})
-    return {
+    document: dict[str, Any] = {
         "bus": {"mode": "client", "connect": [local], "zenoh": _common(plan)},
         "router": {
             "mode": "router",
@@ -185,6 +193,21 @@ def base_config(plan: FleetPlan, pki: Pki, data_dir: Path) -> dict[str, Any]:
             "zenoh": router_zenoh,
         },
         "service": {"data_dir": str(data_dir)},
+    }
+    if plan.fallback_interfaces:
+        document["fallback_router"] = fallback_router(plan, router_zenoh, local)
+    return document
+
+
+def fallback_router(plan: FleetPlan, router_zenoh: dict[str, Any], local: str) -> dict[str, Any]:
+    """The base's second router, for the fallback radio: the same TLS and access control, the radio's
+    long lease, size filter and accept timeout; it reaches the main router over loopback (trusted)."""
+    narrow = compact.constrained_link_settings(plan.fallback_interfaces)
+    return {
+        "mode": "router",
+        "listen": [f"tls/{plan.listen_host}:{plan.fallback_port}"],
+        "connect": [local],
+        "zenoh": {**router_zenoh, **{key: narrow[key] for key in FALLBACK_KEYS}},
     }
 
 

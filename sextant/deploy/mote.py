@@ -12,7 +12,7 @@ the broad link when it returns.
 Configuration: the ``[mote]`` table of the robot's file (its ``[router]`` table gives TLS settings)::
 
     [mote]
-    connect = ["tls/10.20.0.1:7447"]   # the base as reached over the fallback radio
+    connect = ["tls/10.20.0.1:7449"]   # the base's fallback router, over the fallback radio
     interfaces = ["mote0"]             # the fallback radio's network interface(s)
 """
 

@@ -1,8 +1,9 @@
 """``sextant deploy router``: a Zenoh router process (the base's, or a robot's local one) under systemd.
 
 It opens a session from the ``[router]`` table of the configuration (a
-:class:`~sextant.services.bus.session.BusConfig`, normally ``mode = "router"``), tells systemd it is
-ready, feeds the watchdog, and stops cleanly on SIGTERM.
+:class:`~sextant.services.bus.session.BusConfig`, normally ``mode = "router"``; ``--table`` names another,
+such as the base's ``[fallback_router]``), tells systemd it is ready, feeds the watchdog, and stops
+cleanly on SIGTERM.
 """
 
 from __future__ import annotations
@@ -25,16 +26,16 @@ WATCHDOG_IDLE_S = 5.0
 """How often the router says it is alive when systemd's watchdog does not ask for more."""
 
 
-def load_router_config(path: Path) -> BusConfig:
-    """The ``[router]`` table of ``path``; a router that would connect and listen nowhere is an error."""
+def load_router_config(path: Path, table: str = "router") -> BusConfig:
+    """The ``[<table>]`` of ``path``; a router that would connect and listen nowhere is an error."""
     tables = load_toml(path)
-    if "router" not in tables:
-        raise ConfigError(f"{path}: no [router] table (see `sextant deploy install`)")
-    config = from_table(BusConfig, tables["router"], f"{path} [router]")
+    if table not in tables:
+        raise ConfigError(f"{path}: no [{table}] table (see `sextant deploy install`)")
+    config = from_table(BusConfig, tables[table], f"{path} [{table}]")
     if config.mode == "embedded":
-        raise ConfigError(f"{path} [router].mode: a router needs mode 'router' (or 'peer'), not 'embedded'")
+        raise ConfigError(f"{path} [{table}].mode: a router needs mode 'router' (or 'peer'), not 'embedded'")
     if not config.listen and not config.connect:
-        raise ConfigError(f"{path} [router]: neither listen nor connect endpoints are given")
+        raise ConfigError(f"{path} [{table}]: neither listen nor connect endpoints are given")
     return config
 
 
@@ -52,8 +53,8 @@ def run_router(config: BusConfig, stop: threading.Event, fail_fast: bool = False
     log.info("router stopped")
 
 
-def main(config_path: Path) -> int:
-    config = load_router_config(config_path)
+def main(config_path: Path, table: str = "router") -> int:
+    config = load_router_config(config_path, table)
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())

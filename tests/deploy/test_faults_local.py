@@ -1,17 +1,21 @@
 """The fault handling that needs no namespaces: a size-limited outbox, the base's checks on envelopes,
-and the fallback bridge's configuration errors (real SQLite files, real TOML files)."""
+its link watch and restart alert, and the fallback bridge's configuration errors (real SQLite files,
+real TOML files, a real base station process)."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
 
 from sextant.deploy import mote
 from sextant.schemas import Alert, Detection, RecordEnvelope
-from sextant.services.basestation.service import MAX_RECORD_BYTES, envelope_problem
+from sextant.services.basestation.inbox import Inbox
+from sextant.services.basestation.service import MAX_RECORD_BYTES, LinkWatch, envelope_problem
 from sextant.services.bus.config import ConfigError
 from sextant.services.bus.outbox import Outbox, OutboxFull
+from tests.conftest import read_line_with, wait_for
 
 
 def _alert(n: int) -> Alert:
@@ -108,3 +112,42 @@ def test_the_bridge_session_keeps_big_messages_off_the_radio(tmp_path: Path) -> 
     assert settings["transport/link/tx/lease"] == 60_000, "the robot's 3 s lease would flood the radio"
     assert settings["low_pass_filter"][0]["interfaces"] == ["mote0"]
     remote.to_zenoh()  # Zenoh itself accepts the settings
+
+
+def test_the_link_watch_alerts_once_per_degraded_period() -> None:
+    watch = LinkWatch(alert_s=1.0, window=8)
+    changes = [watch.add("r3", 0.05) for _ in range(8)]
+    assert changes == [None] * 8 and watch.degraded == set()
+    late = [watch.add("r3", 2.5) for _ in range(8)]  # TCP retransmissions over a lossy, slow link
+    assert late.count("degraded") == 1 and "r3" in watch.degraded
+    assert watch.median_s("r3") == 2.5
+    assert watch.add("r1", 3.0) is None, "one robot's link says nothing of another's"
+    back = [watch.add("r3", 0.1) for _ in range(8)]
+    assert back.count("recovered") == 1 and watch.degraded == set()
+
+
+def test_a_restarted_base_station_says_so(procs, write_config, tmp_path: Path) -> None:
+    inbox = Inbox(tmp_path / "base-inbox.db")
+    env = _envelope()
+    env.payload = Detection(id="aa:bb:cc:dd:ee:ff").SerializeToString()
+    assert inbox.accept(env, 0, time.time_ns() - 42 * 10**9)[0].value == "stored"
+    inbox.close()
+    config = write_config()
+    base = procs.sextant("run", "basestation", "--robot", "base", "--config", str(config))
+    read_line_with(base, "basestation running", 30)
+    inbox = Inbox(tmp_path / "base-inbox.db")
+    try:
+        faults = wait_for(inbox.faults, 10, "the base station's restart alert")
+    finally:
+        inbox.close()
+    assert faults == [("base", "basestation", "base.restarted")]
+    fresh = tmp_path / "fresh"
+    config = write_config(data_dir=fresh, name="fresh.toml")
+    base = procs.sextant("run", "basestation", "--robot", "base", "--config", str(config))
+    read_line_with(base, "basestation running", 30)
+    time.sleep(1.0)
+    inbox = Inbox(fresh / "base-inbox.db")
+    try:
+        assert inbox.faults() == [], "a first start is no restart"
+    finally:
+        inbox.close()

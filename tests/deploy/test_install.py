@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from sextant.deploy import certs, examples, units
+from sextant.deploy import certs, examples, mote, units
 from sextant.deploy.router import load_router_config
 from sextant.errors import CommandError
 from sextant.services.bus.config import from_table
@@ -129,3 +129,72 @@ def test_a_service_tells_systemd_it_is_ready_and_feeds_the_watchdog(tmp_path: Pa
         finally:
             proc.kill()
             proc.wait()
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd is not installed")
+def test_a_robot_with_a_fallback_radio_gets_its_bridge_unit(pki: Path, tmp_path: Path) -> None:
+    root = tmp_path / "root"
+    done = sextant("deploy", "install", "--role", "robot", "--robot", "r1", "--root", str(root),
+                   "--pki", str(pki), "--base", "tls/10.10.0.1:7447",
+                   "--fallback", "tls/10.20.0.1:7449", "--fallback-interface", "mote0")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    unit_dir = root / units.UNIT_DIR
+    assert verify(unit_dir, units.ROLE_SERVICES["robot"]) == ""
+    bridge = (unit_dir / "sextant-mote.service").read_text()
+    assert "deploy mote --config /etc/sextant/sextant.toml --robot ${SEXTANT_ROBOT}" in bridge
+    for line in ("Type=notify", "WatchdogSec=30", "Restart=on-failure", "TimeoutStartSec=infinity",
+                 "After=network-online.target sextant-router.service"):  # fmt: skip
+        assert line in bridge
+    target = (unit_dir / "sextant-robot.target").read_text()
+    assert "sextant-mote.service" in target, "enabling the target would not start the bridge"
+    assert (unit_dir / "multi-user.target.wants" / "sextant-robot.target").is_symlink()
+    config = root / "etc" / "sextant" / "sextant.toml"
+    local, remote = mote.load(config)
+    assert remote.connect == ["tls/10.20.0.1:7449"] and local.connect == ["tcp/127.0.0.1:7447"]
+    assert remote.zenoh["low_pass_filter"][0]["interfaces"] == ["mote0"]
+    remote.to_zenoh()
+
+    plain = tmp_path / "plain"
+    done = sextant("deploy", "install", "--role", "robot", "--robot", "r1", "--root", str(plain),
+                   "--base", "tls/10.10.0.1:7447", "--no-enable")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert not (plain / units.UNIT_DIR / "sextant-mote.service").exists()
+    assert "mote" not in (plain / units.UNIT_DIR / "sextant-robot.target").read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--role", "base", "--robot", "base", "--fallback", "tls/10.20.0.1:7447"], "only a robot runs"),
+        (["--role", "robot", "--robot", "r1", "--fallback", "tls/10.20.0.1:7447"], "interfaces: name"),
+        (["--role", "robot", "--robot", "r1", "--fallback", "tcp/10.20.0.1:7447",
+          "--fallback-interface", "mote0"], "'tcp/10.20.0.1:7447' is not a tls/ endpoint"),
+    ],
+)  # fmt: skip
+def test_a_fallback_install_names_what_is_wrong(args: list[str], message: str, tmp_path: Path) -> None:
+    done = sextant("deploy", "install", *args, "--root", str(tmp_path), "--no-enable")
+    assert done.returncode == 2 and message in done.stderr, done.stderr
+    assert not (tmp_path / units.UNIT_DIR / "sextant-mote.service").exists()
+
+
+@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="systemd is not installed")
+def test_a_base_with_a_fallback_radio_gets_a_router_for_it(pki: Path, tmp_path: Path) -> None:
+    root = tmp_path / "root"
+    done = sextant("deploy", "install", "--role", "base", "--robot", "base", "--root", str(root),
+                   "--pki", str(pki), "--fleet", "r1", "--fallback-interface", "mote0")  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    unit_dir = root / units.UNIT_DIR
+    assert verify(unit_dir, units.ROLE_SERVICES["base"]) == ""
+    unit = (unit_dir / "sextant-router-fallback.service").read_text()
+    assert "deploy router --config /etc/sextant/sextant.toml --table fallback_router" in unit
+    assert "After=network-online.target sextant-router.service" in unit
+    assert "sextant-router-fallback.service" in (unit_dir / "sextant-base.target").read_text()
+    config = root / "etc" / "sextant" / "sextant.toml"
+    main, radio = load_router_config(config), load_router_config(config, "fallback_router")
+    main.to_zenoh(), radio.to_zenoh()  # Zenoh accepts both
+    assert main.zenoh["transport/link/tx/lease"] == 3000, "the main router keeps the short lease"
+    assert "low_pass_filter" not in main.zenoh
+    assert radio.zenoh["transport/link/tx/lease"] == 60_000
+    assert radio.zenoh["low_pass_filter"][0]["interfaces"] == ["mote0"]
+    assert radio.zenoh["access_control"] == main.zenoh["access_control"], "the same rules on the radio"
+    assert radio.listen == ["tls/0.0.0.0:7449"] and radio.connect == ["tcp/127.0.0.1:7448"]

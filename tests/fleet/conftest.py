@@ -12,6 +12,7 @@ from tests.fleet import netns
 
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line("markers", "fleet: network-namespace fault injection (root, ~1-2 min each)")
+    config.addinivalue_line("markers", "slow: over 3 min of wall-clock time (still run by `make test`)")
 
 
 @pytest.fixture

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import threading
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +33,8 @@ class Deployed:
     tmp: Path
     robot_extra: dict[str, Any] = field(default_factory=dict)
     """Tables merged into every robot's configuration (e.g. a ``[bus]`` clock offset)."""
+    per_robot: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """Tables merged into one robot's configuration after ``robot_extra`` (robot name → tables)."""
 
     def __post_init__(self) -> None:
         self.pki = self.tmp / "pki"
@@ -69,9 +73,11 @@ class Deployed:
         index = int(name[1:])
         if self.fabric.narrow_links:
             narrow = self.fabric.narrow_links[index - 1]
-            doc["mote"] = {"connect": [f"tls/{narrow.base_ip}:7447"], "interfaces": [narrow.dev]}
-        for table, values in self.robot_extra.items():
-            doc.setdefault(table, {}).update(values)
+            radio = f"tls/{narrow.base_ip}:{fleet.FALLBACK_PORT}"
+            doc["mote"] = {"connect": [radio], "interfaces": [narrow.dev]}
+        for tables in (self.robot_extra, self.per_robot.get(name, {})):
+            for table, values in tables.items():
+                doc.setdefault(table, {}).update(values)
         path = self.tmp / f"{name}.toml"
         path.write_text(toml.dumps(doc))
         return path
@@ -80,10 +86,14 @@ class Deployed:
         return self.fabric.links[int(name[1:]) - 1].ns
 
     def start_base(self) -> None:
-        self.base_procs = [self.start_base_router(), self.start_basestation()]
+        self.base_procs = [self.start_base_router()]
+        if self.fabric.narrow_links:
+            self.base_procs.append(self.start_base_router("fallback_router"))
+        self.base_procs.append(self.start_basestation())
 
-    def start_base_router(self) -> subprocess.Popen[str]:
-        argv = [*SEXTANT, "deploy", "router", "--config", str(self.base_toml)]
+    def start_base_router(self, table: str = "router") -> subprocess.Popen[str]:
+        """The base's main router, or (``fallback_router``) its router for the fallback radio."""
+        argv = [*SEXTANT, "deploy", "router", "--config", str(self.base_toml), "--table", table]
         router = self.procs.start(self.fabric.exec(self.fabric.base_ns, argv))
         read_line_with(router, " up: listen", 30)
         return router
@@ -138,6 +148,47 @@ class Deployed:
         proc = self.procs.start(self.fabric.exec(self.ns(name), argv))
         self.robot_procs[name].append(proc)
         return proc
+
+
+class Drain:
+    """Reads a process's output on a thread of its own (a full pipe would stop a long-running service),
+    keeping the lines for :meth:`wait` and for the test's failure message."""
+
+    def __init__(self, proc: subprocess.Popen[str], log: Path | None = None) -> None:
+        self.proc = proc
+        self.log = log
+        self.lines: list[str] = []
+        self._cond = threading.Condition()
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        out = self.log.open("a") if self.log else None
+        for line in self.proc.stdout:
+            if out is not None:
+                out.write(line)
+                out.flush()
+            with self._cond:
+                self.lines.append(line)
+                self._cond.notify_all()
+
+    def wait(self, needle: str, timeout_s: float, since: int = 0) -> str:
+        """The first line from line ``since`` on that contains ``needle``."""
+        deadline = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for line in self.lines[since:]:
+                    if needle in line:
+                        return line
+                left = deadline - time.monotonic()
+                if left <= 0 or (self.proc.poll() is not None and not self._cond.wait(0.5)):
+                    tail = "".join(self.lines[-30:])
+                    raise AssertionError(f"{self.proc.args} never printed {needle!r}:\n{tail}")
+                self._cond.wait(min(left, 0.5))
+
+    def text(self) -> str:
+        with self._cond:
+            return "".join(self.lines)
 
 
 def stored(inbox_path: Path, robot: str, source: str = "detector") -> list[int]:

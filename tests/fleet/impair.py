@@ -94,6 +94,9 @@ def main(dev_a: str, dev_b: str, control: Path) -> None:
                     frame, address = sock.recvfrom(65536)
                 except BlockingIOError:
                     break
+                except OSError:  # the interface is down (a link cut): nothing to forward until it is up
+                    time.sleep(0.05)
+                    break
                 if address[2] == PACKET_OUTGOING:
                     continue  # our own send on this interface
                 if loss and rng.random() < loss:

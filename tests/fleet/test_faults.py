@@ -110,6 +110,7 @@ def test_loss_delay_kills_restarts_and_a_clock_two_years_off(
     for who in ("r1", "r2"):
         assert (who, "basestation", "presence.lost") in reported, f"no alert when {who} left the bus"
     assert ("r2", "basestation", "clock.offset") in reported
+    assert ("base", "basestation", "base.restarted") in reported, "the base's restart was not reported"
     db = Inbox(inbox)
     try:
         r2_records = db.records(robot="r2")
@@ -177,6 +178,7 @@ def test_strangers_bad_messages_and_a_full_outbox(
     assert seqs == list(range(1, len(seqs) + 1)) and len(seqs) >= count, "a record was lost or duplicated"
     assert "outbox.full" in alert_codes(fleet.inbox_path, "r1"), "the full outbox was not recorded"
     reported = faults(fleet.inbox_path)
-    assert all(robot == "r1" for robot, _source, _code in reported), f"a forged fault got in: {reported}"
+    own = {"r1", "base"}  # (the base's own: base.restarted, if it had stored anything before)
+    assert all(robot in own for robot, _source, _code in reported), f"a forged fault got in: {reported}"
     spy.send_signal(signal.SIGKILL)
     assert "got " not in (spy.communicate()[0] or ""), "r1 published a command the base alone may give"

@@ -142,6 +142,15 @@ class Inbox:
         with self._lock:
             return int(self._db.execute("SELECT COUNT(*) FROM records").fetchone()[0])
 
+    def last_received_ns(self) -> int | None:
+        """When the latest record or fault was stored (base clock), or None for an empty inbox."""
+        with self._lock:
+            row = self._db.execute(
+                "SELECT MAX(t) FROM (SELECT MAX(received_ns) AS t FROM records "
+                "UNION ALL SELECT MAX(received_ns) FROM faults)"
+            ).fetchone()
+        return None if row[0] is None else int(row[0])
+
     def add_summary(
         self, robot: str, source: str, summary: Summary, payload: bytes, received_ns: int
     ) -> bool:

@@ -8,9 +8,12 @@ stream's, larger than :data:`MAX_RECORD_BYTES`) is refused and counted, never st
 
 The operator hears of faults as ``Alert`` records at ``sx/base/records/<robot>/alert`` (kept in the
 inbox's ``faults`` too): a robot service gone from the bus (``presence.lost``) and back
-(``presence.back``), a clock off, a fault a robot reports outside its outbox (``outbox.full``). Compact
-summaries (``sx/<robot>/compact/<source>``, sent over a fallback link) are kept as previews and
-republished at ``sx/base/compact/<robot>/<source>``.
+(``presence.back``), a clock off, a fault a robot reports outside its outbox (``outbox.full``), a robot's
+link so slow or lossy that its health reports arrive late (``link.degraded``, ``link.recovered``:
+:class:`LinkWatch`), and the base station itself restarted (``base.restarted``, robot ``base``). Compact
+summaries (``sx/<robot>/compact/<source>``, sent over a fallback link) are kept as previews,
+republished at ``sx/base/compact/<robot>/<source>`` and shown to the operator as info alerts
+``preview.<kind>`` (not kept among the faults).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from google.protobuf.message import Message
 
 from sextant import schemas
 from sextant.deploy import compact
-from sextant.schemas import Ack, Alert, ClockProbe, RecordEnvelope, Severity
+from sextant.schemas import Ack, Alert, ClockProbe, RecordEnvelope, ServiceHealth, Severity
 from sextant.services.basestation.inbox import Inbox, Verdict
 from sextant.services.bus import streams as st
 from sextant.services.bus.clock import ClockOffsetEstimator, describe_offset, probe_result
@@ -45,10 +48,51 @@ class BasestationConfig:
     probe_period_s: float = 2.0
     clock_alert_s: float = 1.0
     """A robot clock further off than this raises an alert (the records are corrected either way)."""
+    link_alert_s: float = 1.0
+    """A robot's health reports arriving this late (median of the last few) raise ``link.degraded``."""
 
     def validate(self) -> None:
         if self.probe_period_s <= 0:
             raise ValueError("probe_period_s: must be positive")
+        if self.link_alert_s <= 0:
+            raise ValueError("link_alert_s: must be positive")
+
+
+class LinkWatch:
+    """Whether a robot's link is degraded, from how late its services' health reports arrive.
+
+    Lateness is the base's clock at arrival minus the report's stamp corrected by the sending service's
+    measured clock offset: transit time, whatever the robot's clock says. The median of the last
+    ``window`` reports over ``alert_s`` is a degraded link (30 % loss and 300 ms delay make TCP's
+    retransmissions take seconds; a link of a few hundred bit/s queues them); below half of it, recovered.
+    Pure: no clock, no bus.
+    """
+
+    def __init__(self, alert_s: float, window: int = 8) -> None:
+        self.alert_s = alert_s
+        self.window = window
+        self.late_s: dict[str, list[float]] = {}
+        self.degraded: set[str] = set()
+
+    def add(self, robot: str, late_s: float) -> str | None:
+        """Record one report's lateness; ``"degraded"`` or ``"recovered"`` when the state changes."""
+        recent = self.late_s.setdefault(robot, [])
+        recent.append(late_s)
+        del recent[: -self.window]
+        if len(recent) < self.window // 2:
+            return None
+        median = sorted(recent)[len(recent) // 2]
+        if robot not in self.degraded and median > self.alert_s:
+            self.degraded.add(robot)
+            return "degraded"
+        if robot in self.degraded and median < self.alert_s / 2:
+            self.degraded.discard(robot)
+            return "recovered"
+        return None
+
+    def median_s(self, robot: str) -> float:
+        recent = sorted(self.late_s.get(robot, [0.0]))
+        return recent[len(recent) // 2]
 
 
 class Basestation:
@@ -64,10 +108,13 @@ class Basestation:
         self._envelopes: queue.Queue[RecordEnvelope] = queue.Queue()
         self._presence: queue.Queue[tuple[str, str, bool]] = queue.Queue()
         self._lost: set[tuple[str, str]] = set()
+        self.links = LinkWatch(config.link_alert_s)
 
     def start(self) -> None:
         bus = self.ctx.bus
+        self._report_restart()
         bus.subscribe(f"{st.PREFIX}/*/rec/*", self.on_envelope, RecordEnvelope, st.ENVELOPE.qos)
+        bus.subscribe(f"{st.PREFIX}/*/health", self.on_health, ServiceHealth, st.STATUS)
         bus.subscribe_raw(f"{st.PREFIX}/*/compact/*", self.on_summary, compact.COMPACT)
         bus.subscribe(f"{st.PREFIX}/*/fault/*", self.on_fault, Alert, st.ACK.qos)
         liveliness = bus.session.liveliness()
@@ -119,6 +166,34 @@ class Basestation:
         self.inbox.add_fault(alert, self.ctx.now_ns())
         self._count(f"alerts_{code}")
         self.ctx.bus.put(st.base_record_key(robot, "alert"), alert, st.RECORD)
+
+    def _report_restart(self) -> None:
+        """An inbox that already holds records means the base station was down: say since when."""
+        last_ns = self.inbox.last_received_ns()
+        if last_ns is None:
+            return
+        down_s = (self.ctx.now_ns() - last_ns) / 1e9
+        text = f"base station restarted; its last record was stored {down_s:.1f} s ago"
+        log.warning(text)
+        self.alert(st.BASE, "base.restarted", text, Severity.SEVERITY_WARNING)
+
+    def on_health(self, key: str, msg: Message) -> None:
+        """A robot service's health report: how late it came tells how the robot's link is."""
+        assert isinstance(msg, ServiceHealth)
+        robot = key.split("/")[1]
+        with self._lock:
+            clock = self.clocks.get((robot, msg.service))
+            best = clock.best if clock else None
+        if robot == st.BASE or best is None or not msg.header.stamp_ns:
+            return
+        late_s = (self.ctx.now_ns() - (msg.header.stamp_ns - best.offset_ns)) / 1e9
+        change = self.links.add(robot, late_s)
+        if change == "degraded":
+            text = f"link to {robot} degraded: its reports arrive {self.links.median_s(robot):.1f} s late"
+            self.alert(robot, "link.degraded", text, Severity.SEVERITY_WARNING)
+        elif change == "recovered":
+            text = f"link to {robot} recovered: reports {self.links.median_s(robot):.2f} s late"
+            self.alert(robot, "link.recovered", text, Severity.SEVERITY_INFO)
 
     def _probe_loop(self) -> None:
         while not self.ctx.stop.is_set():
@@ -179,6 +254,16 @@ class Basestation:
             self._count("summaries_stored")
             key = f"{st.PREFIX}/{st.BASE}/compact/{robot}/{source}"
             self.ctx.bus.put_raw(key, rx.payload, "compact", compact.COMPACT)
+            self._show_preview(robot, source, summary)
+
+    def _show_preview(self, robot: str, source: str, summary: compact.Summary) -> None:
+        """Tell the operator's page (and any alert reader) of a summary: an info alert ``preview.<kind>``,
+        not kept among the faults; the full record follows once the broad link is back."""
+        alert = Alert(severity=Severity.SEVERITY_INFO, code=f"preview.{summary.stream}",
+                      text=preview_text(summary), source=source)  # fmt: skip
+        alert.header.stamp_ns = self.ctx.now_ns()
+        alert.header.robot = robot
+        self.ctx.bus.put(st.base_record_key(robot, "alert"), alert, st.RECORD)
 
     def on_fault(self, key: str, msg: Message) -> None:
         """A fault a robot service reports outside its outbox (its disk is full)."""
@@ -246,6 +331,21 @@ class Basestation:
             env.type_name,
             st.RECORD,
         )
+
+
+def preview_text(summary: compact.Summary) -> str:
+    """What the operator reads of a compact summary (record ``seq`` of its source)."""
+    f = summary.fields
+    if summary.stream == "detection":
+        x, y, _z = f["position_m"]
+        what = f"detection {f['id']} at ({x:.1f}, {y:.1f}) m, confidence {f['confidence']:.2f}"
+    elif summary.stream == "mark":
+        verdict = "marked" if f["marked"] else "not marked"
+        what = f"point {f['point_id']} {verdict} at ({f['mark_m'][0]:.3f}, {f['mark_m'][1]:.3f}) m"
+    else:
+        severity = Severity.DESCRIPTOR.values_by_number.get(f["severity"])
+        what = f"alert {f['code']} ({severity.name.removeprefix('SEVERITY_').lower() if severity else '?'})"
+    return f"over the fallback radio: {what} (record {summary.seq}; the full record follows)"
 
 
 def envelope_problem(key: str, env: RecordEnvelope) -> str | None:

@@ -223,6 +223,15 @@ class OutboxSender:
         self._wake.set()
         self._thread.join(timeout=5.0)
 
+    def health_counters(self) -> dict[str, float]:
+        """What the service's health record says of this sender (``outbox_pending`` is the shell's)."""
+        return {
+            "outbox_summaries_sent": float(self.counters["summaries_sent"]),
+            "outbox_full": float(self.counters["outbox_full"]),
+            "outbox_degraded_periods": float(self.counters["degraded_periods"]),
+            "outbox_degraded": float(self.state == "degraded"),
+        }
+
     def notify(self) -> None:
         """Call after :meth:`Outbox.append` to send without waiting for the next poll."""
         self._wake.set()

@@ -171,6 +171,7 @@ def _publish_health(ctx: ServiceContext) -> None:
         health.counters["dropped_samples"] = float(sum(ctx.bus.dropped.values()))
         if ctx._outbox is not None:
             health.counters["outbox_pending"] = float(ctx._outbox[0].count())
+            health.counters.update(ctx._outbox[1].health_counters())
         ctx.bus.publish("health", health)
 
 
