@@ -40,7 +40,7 @@ import numpy as np
 from google.protobuf.message import Message
 
 from sextant.drivers.sim.venues.building import FLOORS, BuildingConfig, make_building
-from sextant.drivers.sim.wifi import Transmitter, WifiConfig, WifiScanner, make_phone
+from sextant.drivers.sim.wifi import FloorSlab, Transmitter, WifiConfig, WifiScanner, make_phone
 from sextant.schemas import Detection, Header, PoseEstimate, PoseStatus
 from sextant.services.basestation.fusion import FleetFusion, FusionConfig
 from sextant.services.bus import streams as st
@@ -104,6 +104,8 @@ class Scene:
     phone_guesses: int = 4
     map_walls: dict[int, Segments] = field(default_factory=dict)
     """The walls of the map the robots are given (never the world's), for the multi-wall model."""
+    slabs: dict[int, FloorSlab] | None = None
+    """Where each storey's floor slab is, for the radio (``None``: one floor, or loss per index)."""
 
 
 # ------------------------------------------------------------------------------ scenarios
@@ -260,7 +262,7 @@ def scene_urban(seed: int, config: BuildingConfig | None = None) -> Scene:
         return Transmitter(**{k: d[k] for k in keys})
 
     routes = {r: [(f, x + ox, y + oy, d) for f, x, y, d in pts] for r, pts in building_routes().items()}
-    return Scene(
+    scene = Scene(
         "urban",
         walls,
         {i: z for i, _, z, _ in FLOORS},
@@ -271,6 +273,18 @@ def scene_urban(seed: int, config: BuildingConfig | None = None) -> Scene:
         4,
         given,
     )
+    scene.slabs = building_slabs(venue.truth["rooms"])
+    return scene
+
+
+def building_slabs(rooms: list[dict[str, Any]]) -> dict[int, FloorSlab]:
+    """The plant's floor slabs: the ground floor's over the whole lower floor; the mezzanine's only
+    under its deck and control room (it is a platform in the hall, not a storey over the building)."""
+    z = {i: elevation for i, _, elevation, _ in FLOORS}
+    mezzanine = tuple(
+        tuple((float(x), float(y)) for x, y in r["polygon_m"]) for r in rooms if r["floor"] == 2
+    )
+    return {1: FloorSlab(z[1]), 2: FloorSlab(z[2], mezzanine)}
 
 
 CAD_SIGMA_M = 0.015  # the small scenes' map: the world's walls with CAD error (EVALUATION.md rule 2)
@@ -371,7 +385,8 @@ def wifi_sensor(scene: Scene, seed: int, config: WifiConfig) -> SensorFn:
     def sense(robot: str, traj: Trajectory, i: int) -> list[tuple[str, Message]]:
         if robot not in scanners:
             rng = np.random.default_rng([seed, 11, int(robot[1:]) if robot[1:].isdigit() else 0])
-            scanners[robot] = WifiScanner(scene.phones + scene.others, scene.walls, config, rng)
+            radios = scene.phones + scene.others
+            scanners[robot] = WifiScanner(radios, scene.walls, config, rng, scene.slabs)
         scan = scanners[robot].poll(int(traj.stamp_ns[i]), traj.truth_m[i].tolist(), int(traj.floor[i]))
         if scan is None:
             return []
@@ -728,6 +743,8 @@ def conditions(seeds: list[int], wall_s: float, **configs: Any) -> dict[str, Any
         "poses": "noisy-truth stand-in for the estimator (truth + drift + noise), LOCALISED",
         "routes": "scripted waypoints at walking pace, no kinematics; urban robots look into side rooms",
         "error": "3D Euclidean (SubT scoring); the thesis's estimate at the receivers' mean height",
+        "radio_floors": "urban: floor loss per slab on the straight path (ground slab everywhere, "
+        "mezzanine slab under its deck only); a wall on two floor plans counts once",
         **{k: _jsonable(dataclasses.asdict(v)) for k, v in configs.items()},
     }
 

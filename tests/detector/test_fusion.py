@@ -29,3 +29,16 @@ def test_joint_estimate_excludes_lost_and_inconsistent_robots() -> None:
     joint = fusion.joint_phone("aa:bb")
     assert joint is not None and "r1" in joint.excluded and "r1" not in joint.detection.contributing_robots
     assert len(fusion.report()["phone"]) == 1
+
+
+def test_a_robot_placing_the_phone_on_another_floor_is_left_out() -> None:
+    fusion = FleetFusion()
+    below = det("r3", 10.0, 5.0, sigma_m=0.5)
+    below.floor, below.evidence_count, below.position.z_m = 0, 200, -9.5
+    above = det("r1", 11.0, 6.0, sigma_m=1.0)  # heard through the slab, placed on its own floor
+    above.floor, above.position.z_m = 1, 0.4
+    fusion.handle("sx/base/records/r3/detection", below)
+    fusion.handle("sx/base/records/r1/detection", above)
+    joint = fusion.joint_phone("aa:bb")
+    assert joint is not None and joint.excluded == ["r1"]
+    assert abs(joint.detection.position.z_m + 9.5) < 1e-6 and joint.detection.floor == 0

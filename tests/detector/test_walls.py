@@ -87,3 +87,43 @@ def test_detector_reads_its_floor_maps_from_dxf_and_names_bad_entries(tmp_path) 
         DetectorConfig(maps={"ground": str(path)}).validate()
     with pytest.raises(ValueError, match="floor 1: no such file"):
         DetectorConfig(maps={"1": str(tmp_path / "missing.dxf")}).wall_map()
+
+
+def brute_force_crossings(point: np.ndarray, receivers: np.ndarray, segments: Segments) -> list[float]:
+    """Every attenuating wall against every path, one pair at a time: what the grid must reproduce."""
+    keep = [i for i, k in enumerate(segments.kind) if SegmentKind(int(k)) != SegmentKind.DOOR]
+    out = []
+    for q in receivers:
+        owners = set()
+        for i in keep:
+            p1, p2 = segments.p1[i], segments.p2[i]
+            r, s, d = q - point, p2 - p1, p1 - point
+            den = r[0] * s[1] - r[1] * s[0]
+            if abs(den) <= 1e-12:
+                continue
+            t, u = (d[0] * s[1] - d[1] * s[0]) / den, (d[0] * r[1] - d[1] * r[0]) / den
+            if 0.0 < t < 1.0 and 0.0 <= u <= 1.0:
+                owners.add(int(segments.owner[i]))
+        out.append(float(len(owners)))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_grid_counts_equal_testing_every_wall(seed: int) -> None:
+    """Random walls (long and short, on grid lines and diagonal, a few owners with two faces) and
+    paths from points on cell corners and walls: the grid finds every crossing the brute force does."""
+    rng = np.random.default_rng(seed)
+    axis = [(x, y, x + rng.integers(1, 30), y) for x, y in rng.integers(-40, 40, size=(60, 2))]
+    axis += [(x, y, x, y + rng.integers(1, 30)) for x, y in rng.integers(-40, 40, size=(60, 2))]
+    diagonal = [tuple(v) for v in rng.uniform(-50, 50, size=(60, 4))]
+    kinds = [SegmentKind.WALL] * 170 + [SegmentKind.DOOR] * 10
+    segments = wall_segments([*axis, *diagonal], kinds)
+    segments.owner[1::7] = segments.owner[0::7][: len(segments.owner[1::7])]
+    wm = WallMap({0: segments})
+    walls = wm.floors[0]
+    assert walls.cell_walls.size > 0 and walls.shape[0] * walls.shape[1] > 16  # a real grid
+    corners = walls.origin_m + walls.cell_m * rng.integers(0, 8, size=(5, 2))
+    receivers = np.vstack([rng.uniform(-60, 60, size=(200, 2)), corners, segments.p1[:20]])
+    for point in [rng.uniform(-45, 45, 2), corners[0], segments.p2[3], np.array([200.0, -90.0])]:
+        got = wm.crossings(point, receivers, np.zeros(len(receivers), int)).tolist()
+        assert got == brute_force_crossings(point, receivers, segments)

@@ -3,7 +3,10 @@
 The model follows the RF-search seed (`002_…` §4.2.1, Table 4, §6.3.2):
 
 * log-distance path loss ``rssi = a - 10 n log10(d)`` with ``a`` the RSSI at 1 m and ``n`` the exponent;
-* a loss per wall crossed by the straight line on the floor plan (by ``SegmentKind``), and per floor;
+* a loss per wall crossed by the straight line on the floor plan (by ``SegmentKind``), and per floor
+  slab the straight 3D path passes through (a slab is where a storey's floor is: a mezzanine deck is a
+  slab only over the deck, so a link beside it or above it pays nothing; without slabs given, the
+  loss is charged per floor index between the two ends);
 * log-normal shadowing that is a smooth random field of the receiver position, so that the same place
   gives a similar value on every pass (a sum of random cosines, no grid to store);
 * first-order reflections off nearby walls (image sources) added in power, so that a reflected path can
@@ -48,6 +51,7 @@ REFLECTING_KINDS = frozenset(
     {SegmentKind.WALL, SegmentKind.PILLAR, SegmentKind.GLASS, SegmentKind.SLIDING_WALL, SegmentKind.BUILDING}
 )
 
+SAME_PLACE_M = 1e-3  # crossings this close along a path are one wall
 _SHADOWING_TERMS = 48  # random cosines per field: enough for a near-Gaussian marginal
 _EPS_T = 1e-9
 
@@ -82,6 +86,30 @@ class Transmitter:
 
 
 @dataclass(frozen=True)
+class FloorSlab:
+    """The slab a storey stands on: its elevation and where it is (polygons; ``None``: everywhere)."""
+
+    elevation_m: float
+    footprint_m: tuple[tuple[tuple[float, float], ...], ...] | None = None
+
+    def covers(self, xy: np.ndarray) -> np.ndarray:
+        """Whether each point (N, 2) is over the slab (even-odd rule per polygon)."""
+        if self.footprint_m is None:
+            return np.ones(len(xy), bool)
+        inside = np.zeros(len(xy), bool)
+        for polygon in self.footprint_m:
+            ring = np.asarray(polygon, float)
+            odd = np.zeros(len(xy), bool)
+            for (x0, y0), (x1, y1) in zip(ring, np.roll(ring, -1, axis=0), strict=True):
+                spans = (y0 > xy[:, 1]) != (y1 > xy[:, 1])
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    x_at = x0 + (xy[:, 1] - y0) * (x1 - x0) / (y1 - y0)
+                odd ^= spans & (xy[:, 0] < x_at)
+            inside |= odd
+        return inside
+
+
+@dataclass(frozen=True)
 class WifiConfig:
     """Propagation and receiver parameters; defaults are an indoor 2.4 GHz building."""
 
@@ -89,7 +117,7 @@ class WifiConfig:
     min_distance_m: float = 0.3  # the far-field model is meaningless closer than this
     wall_loss_db: Mapping[SegmentKind, float] = field(default_factory=lambda: dict(DEFAULT_WALL_LOSS_DB))
     same_wall_merge_m: float = 0.5
-    floor_loss_db: float = 15.0  # per floor between transmitter and receiver
+    floor_loss_db: float = 15.0  # per concrete slab crossed (per floor index without slabs given)
     shadowing_sigma_db: float = 4.0
     shadowing_correlation_m: float = 2.5
     reflections: bool = True
@@ -270,11 +298,15 @@ def _path_wall_loss_db(
     for p in np.flatnonzero(hit.any(axis=1)):
         idx = np.flatnonzero(hit[p])
         idx = idx[np.argsort(t[p, idx])]
-        last_owner, last_t = -2, -np.inf
+        last_owner, last_t, last_any_t = -2, -np.inf, -np.inf
         for i in idx:
             owner = int(walls.owner[i])
-            # Two faces of one wall drawn as two lines are one obstacle for the radio.
-            if owner >= 0 and owner == last_owner and (t[p, i] - last_t) * lengths[p] <= merge_m:
+            gap_m = (t[p, i] - last_t) * lengths[p]
+            # Two faces of one wall drawn as two lines are one obstacle for the radio; so is one wall
+            # drawn twice (on two floor plans) or two segments meeting where the path passes.
+            same_place = (t[p, i] - last_any_t) * lengths[p] <= SAME_PLACE_M
+            last_any_t = t[p, i]
+            if same_place or (owner >= 0 and owner == last_owner and gap_m <= merge_m):
                 continue
             loss[p] += walls.loss_db[i]
             count[p] += 1
@@ -327,13 +359,18 @@ class WifiScanner:
         walls_by_floor: Mapping[int, Segments],
         config: WifiConfig,
         rng: np.random.Generator,
+        slabs: Mapping[int, FloorSlab] | None = None,
     ) -> None:
+        """``slabs``: per floor index the slab it stands on; links pay ``floor_loss_db`` per slab
+        their straight path passes through. ``None``: per floor index between the ends."""
         bssids = [t.bssid for t in transmitters]
         _require(len(set(bssids)) == len(bssids), "transmitter BSSIDs must be unique")
         self.config = config
         self.transmitters = tuple(transmitters)
         self._rng = rng
         self._walls = {int(f): _FloorWalls.build(s, config) for f, s in walls_by_floor.items()}
+        self._slabs = None if slabs is None else dict(slabs)
+        self._plan_pairs: dict[tuple[int, int], _FloorWalls] = {}
         self._empty = _FloorWalls.build(Segments.empty(), config)
         self._tx_xy = np.array([[t.x_m, t.y_m] for t in transmitters], float).reshape(-1, 2)
         self._tx_z = np.array([t.z_m for t in transmitters], float)
@@ -398,20 +435,46 @@ class WifiScanner:
         wall_db, crossed = _path_wall_loss_db(
             self._tx_xy, rx_xy, self._walls.get(floor, self._empty), self.config.same_wall_merge_m
         )
-        # A link between floors also has to leave the transmitter's own floor plan.
+        # A link between floors also has to leave the transmitter's own floor plan; a wall drawn on
+        # both plans (one rising through both storeys) is one wall.
         for f in np.unique(self._tx_floor[self._tx_floor != floor]):
             sel = self._tx_floor == f
-            extra_db, extra_n = _path_wall_loss_db(
-                self._tx_xy[sel],
-                rx_xy[sel],
-                self._walls.get(int(f), self._empty),
-                self.config.same_wall_merge_m,
+            wall_db[sel], crossed[sel] = _path_wall_loss_db(
+                self._tx_xy[sel], rx_xy[sel], self._both_plans(floor, int(f)), self.config.same_wall_merge_m
             )
-            wall_db[sel] += extra_db
-            crossed[sel] += extra_n
-        floors_db = self.config.floor_loss_db * np.abs(self._tx_floor - floor)
-        los = (crossed == 0) & (self._tx_floor == floor)
+        slabs = self._slabs_crossed(rx, rx_z, floor)
+        floors_db = self.config.floor_loss_db * slabs
+        los = (crossed == 0) & ((self._tx_floor == floor) if self._slabs is None else (slabs == 0))
         return self._free_space_dbm(self._tx_a, d3) - wall_db - floors_db, los
+
+    def _both_plans(self, floor_a: int, floor_b: int) -> _FloorWalls:
+        key = (floor_a, floor_b)
+        if key not in self._plan_pairs:
+            a, b = self._walls.get(floor_a, self._empty), self._walls.get(floor_b, self._empty)
+            shift = int(max(a.owner.max(initial=-1), 0)) + 1  # owners stay distinct across the plans
+            owner_b = np.where(b.owner >= 0, b.owner + shift, b.owner)
+            self._plan_pairs[key] = _FloorWalls(*(
+                np.concatenate([getattr(a, n), v])
+                for n, v in (("p1", b.p1), ("p2", b.p2), ("loss_db", b.loss_db), ("owner", owner_b),
+                             ("reflects", b.reflects), ("lo", b.lo), ("hi", b.hi))
+            ))  # fmt: skip
+        return self._plan_pairs[key]
+
+    def _slabs_crossed(self, rx: np.ndarray, rx_z: float, floor: int) -> np.ndarray:
+        """Per transmitter, the slabs on the straight path from the receiver (strictly between the
+        two heights, over the slab's footprint where the path passes its elevation)."""
+        if self._slabs is None:
+            return np.abs(self._tx_floor - floor).astype(float)
+        out = np.zeros(len(self.transmitters))
+        for slab in self._slabs.values():
+            lo, hi = np.minimum(self._tx_z, rx_z), np.maximum(self._tx_z, rx_z)
+            through = (lo < slab.elevation_m) & (slab.elevation_m < hi)
+            if not through.any():
+                continue
+            t = (slab.elevation_m - rx_z) / np.where(through, self._tx_z - rx_z, 1.0)
+            at = rx + t[:, None] * (self._tx_xy - rx)
+            out += through & slab.covers(at)
+        return out
 
     def _find_mirrors(self) -> list[_Mirror]:
         mirrors = []

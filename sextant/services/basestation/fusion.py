@@ -2,7 +2,8 @@
 
 The per-robot detections arrive as stored records (``sx/base/records/<robot>/detection``). For each
 phone the joint estimate fuses the robots' latest estimates in information form; a robot is left out
-when its localisation is broken (its pose reports LOST or UNCERTAIN, or the operator marks it), or when
+when its localisation is broken (its pose reports LOST or UNCERTAIN, or the operator marks it), when
+it places the phone on another floor than the robots with the most evidence, or when
 its estimate is inconsistent with the others (a chi-square test against the fusion of the rest). Gas
 detections of several robots within 5 m of each other are one source, placed at the strongest.
 The report list keeps a limited number of guesses per kind (SubT: 4 phones, 6 gas), most confident first.
@@ -100,6 +101,19 @@ def inconsistent(dets: list[Detection], chi2: float) -> list[int]:
     return sorted(out)
 
 
+def other_floors(dets: list[Detection]) -> list[int]:
+    """Indices of estimates placing the phone on another floor than the one with the most evidence.
+    A robot that heard a phone only through a floor slab puts it on its own floor with a height it
+    cannot see; averaged with the robots on the phone's floor it would pull the point between floors."""
+    evidence: dict[int, int] = {}
+    for d in dets:
+        evidence[d.floor] = evidence.get(d.floor, 0) + d.evidence_count
+    if len(evidence) < 2:
+        return []
+    floor = max(evidence, key=lambda f: (evidence[f], -f))
+    return [i for i, d in enumerate(dets) if d.floor != floor]
+
+
 class FleetFusion:
     """Core of the ``aggregator`` base service; outputs go to ``sx/base/detections/<kind>/<id>``."""
 
@@ -128,7 +142,12 @@ class FleetFusion:
             return self._on_operator(key.split("/")[-1], msg)
         if isinstance(msg, Detection):
             robot = msg.header.robot or key.split("/")[3]
-            self.latest.setdefault((int(msg.kind), msg.id), {})[robot] = msg
+            per_robot = self.latest.setdefault((int(msg.kind), msg.id), {})
+            withdrawn = msg.kind == DetectionKind.DETECTION_KIND_PHONE and msg.evidence_count == 0
+            if withdrawn:  # the robot withdraws its phone estimate (``DetectorCore._withdraw``)
+                per_robot.pop(robot, None)
+            else:
+                per_robot[robot] = msg
             return self._outputs_for(int(msg.kind), msg.id)
         return []
 
@@ -163,6 +182,9 @@ class FleetFusion:
         robots = sorted(r for r in per_robot if r not in self.broken)
         excluded = sorted(r for r in per_robot if r in self.broken)
         dets = [per_robot[r] for r in robots]
+        for i in reversed(other_floors(dets)):
+            excluded.append(robots.pop(i))
+            dets.pop(i)
         for i in reversed(inconsistent(dets, self.config.consistency_chi2)):
             excluded.append(robots.pop(i))
             dets.pop(i)

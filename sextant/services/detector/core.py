@@ -289,7 +289,9 @@ class DetectorCore:
 
     def _maybe_emit(self, stamp_ns: int, track: Track) -> Output | None:
         est = self.reportable(track)
-        if est is None or stamp_ns - track.last_sent_ns < self.config.emit_period_s * NS_PER_S:
+        if est is None:
+            return self._withdraw(stamp_ns, track)
+        if stamp_ns - track.last_sent_ns < self.config.emit_period_s * NS_PER_S:
             return None
         if (
             track.last_sent_m is not None
@@ -298,6 +300,19 @@ class DetectorCore:
             return None
         track.last_sent_ns, track.last_sent_m = stamp_ns, est.position_m.copy()
         return Output("detection", detection_of(self.robot, stamp_ns, track, est))
+
+    def _withdraw(self, stamp_ns: int, track: Track) -> Output | None:
+        """A reported estimate that is no longer sharp enough (new data moved it into doubt) is
+        withdrawn at the base, once: otherwise its last precise point would stay in the fleet's joint
+        estimate for good. A detection with no evidence is the withdrawal."""
+        if track.last_sent_m is None:
+            return None
+        track.last_sent_m = None
+        track.last_sent_ns = -(2**62)  # a sharp estimate again is sent at once
+        det = Detection(kind=DetectionKind.DETECTION_KIND_PHONE, id=track.bssid, evidence_count=0)
+        det.header.stamp_ns, det.header.robot = stamp_ns, self.robot
+        det.note = f"ssid={track.ssid}; withdrawn: the estimate is no longer sharp enough to report"
+        return Output("detection", det)
 
     def _on_co2(self, reading: Co2Reading) -> list[Output]:
         if not self._pose_ok:

@@ -11,11 +11,14 @@ Two estimators on the same chunked data:
   incremental update (a chunk's statistics change, then a couple of Gauss-Newton steps warm-started from
   the last solution) so every measurement updates the estimate. It detects degenerate geometry
   (receiver positions on a line) and then reports the two mirror solutions instead of a false point.
+  A periodic multi-start guards against a wrong basin; it is a job spread over updates (one start,
+  and with a map a bounded amount of wall counting, per update), so no update pays for all of it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -60,6 +63,12 @@ class LaterationConfig:
     window_chunks: int = 256
     """Chunks relinearised per update (round-robin) once there are more; caps the work per update."""
     reseed_chunks: int = 256
+    reseed_work_per_update: int = 12_000
+    """With a map, the multi-start counts walls for every candidate against every chunk of its
+    subsample; per update it does at most one start, and once the data outgrew the subsample
+    (``reseed_chunks``) no more counting than this (in ``WallMap.work`` units, about 0.1 ms per
+    thousand) once a count was done: this bounds the update's time on a big data set. Smaller
+    tracks keep one whole start per update (their multi-start must keep pace with a short route)."""
     """The multi-start runs on at most this many chunks (evenly spread over the data)."""
     max_chunk_weight: float = 8.0
     """Weight of a chunk is sqrt(count) (the seed's diminishing returns), capped here."""
@@ -70,8 +79,8 @@ class LaterationConfig:
         sigmas = (self.exponent_prior_sigma, self.height_prior_sigma_m, self.offset_prior_sigma_db)
         if min(*sigmas, self.wall_loss_prior_sigma_db) <= 0.0:
             raise ValueError("prior sigmas must be positive")
-        if self.iterations_per_update < 1 or self.reseed_every < 1:
-            raise ValueError("iterations_per_update and reseed_every must be >= 1")
+        if min(self.iterations_per_update, self.reseed_every, self.reseed_work_per_update) < 1:
+            raise ValueError("iterations_per_update, reseed_every, reseed_work_per_update must be >= 1")
         if self.window_chunks < 8 or self.reseed_chunks < 8:
             raise ValueError("window_chunks and reseed_chunks must be >= 8")
 
@@ -282,10 +291,18 @@ def project(theta: np.ndarray, walls: WallMap | None = None) -> np.ndarray:
     return theta
 
 
-def gauss_newton(theta: np.ndarray, p: Problem, k: float, iterations: int) -> tuple[np.ndarray, float]:
-    """Damped IRLS Gauss-Newton steps on the Huber cost; a step that raises the cost is shortened."""
+def gauss_newton_steps(
+    theta: np.ndarray, p: Problem, k: float, iterations: int
+) -> Generator[int, None, tuple[np.ndarray, float]]:
+    """Damped IRLS Gauss-Newton steps on the Huber cost; a step that raises the cost is shortened.
+    Returns the last (θ, cost). With a map it yields the work of each wall count (``WallMap.work``;
+    every trial point is counted: the counts decide whether a step into a room pays), so a caller can
+    spread the work over updates."""
+    meter = WorkMeter(p.walls)
     f = residuals(theta, p)
     cost = huber_cost(f, k)
+    if p.walls is not None:
+        yield meter.take()
     for _ in range(iterations):
         jac = jacobian(theta, p)
         w = huber_weights(f, k)
@@ -295,11 +312,37 @@ def gauss_newton(theta: np.ndarray, p: Problem, k: float, iterations: int) -> tu
             trial = project(theta + step, p.walls)
             f_trial = residuals(trial, p)
             c_trial = huber_cost(f_trial, k)
+            if p.walls is not None:
+                yield meter.take()
             if c_trial <= cost:
                 theta, f, cost = trial, f_trial, c_trial
                 break
             step = 0.5 * step
     return theta, cost
+
+
+class WorkMeter:
+    """The wall-counting work done since the last ``take`` (0 without a map)."""
+
+    def __init__(self, walls: WallMap | None) -> None:
+        self.walls = walls
+        self._seen = walls.work if walls is not None else 0
+
+    def take(self) -> int:
+        if self.walls is None:
+            return 0
+        done, self._seen = self.walls.work - self._seen, self.walls.work
+        return done
+
+
+def gauss_newton(theta: np.ndarray, p: Problem, k: float, iterations: int) -> tuple[np.ndarray, float]:
+    """``gauss_newton_steps`` run to the end."""
+    steps = gauss_newton_steps(theta, p, k, iterations)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
 
 
 def solve_batch(p: Problem, seeds: list[np.ndarray], k: float) -> tuple[np.ndarray, float]:
@@ -397,9 +440,7 @@ class RobustLaterator:
         self.terms = LinearisedTerms()
         self._theta: np.ndarray | None = None
         self._since_reseed = 0
-        self._reseed: list[tuple[np.ndarray, float]] = []
-        self._reseed_todo: list[np.ndarray] = []
-        self._reseed_problem: Problem | None = None
+        self._reseed_job: Iterator[None] | None = None
         self._linearised_model: PathLossModel | None = None
         self.switches = 0
         """How often a multi-start replaced the solution (for benchmarks and diagnosis)."""
@@ -539,34 +580,50 @@ class RobustLaterator:
     # -- the multi-start, spread over updates ------------------------------------------------------
 
     def _step_reseed(self) -> None:
-        """Every ``reseed_every`` updates a multi-start on a bounded subsample, one start per update;
-        a start that explains the subsample clearly better than the current solution replaces it."""
-        if not self._reseed_todo and self._since_reseed >= self.config.reseed_every:
-            self._reseed_problem = self.problem(self._subsample())
-            self._reseed_todo = self.seeds(self._reseed_problem)[1:]
-            self._reseed = []
+        """Every ``reseed_every`` updates a multi-start on a bounded subsample, spread over updates:
+        each update runs it for at most one start and ``reseed_work_per_update`` of wall counting.
+        A start that explains the subsample clearly better than the current solution replaces it."""
+        if self._reseed_job is None:
+            if self._since_reseed < self.config.reseed_every:
+                return
             self._since_reseed = 0
-            return
-        if not self._reseed_todo or self._reseed_problem is None:
-            return
-        p, k = self._reseed_problem, self.config.huber_k
-        self._reseed.append(
-            gauss_newton(self._reseed_todo.pop(), p, k, self.config.iterations_per_update + 2)
-        )
-        if self._reseed_todo:
-            return
+            self._reseed_job = self._reseed()
+        spread = self.chunks.size > self.config.reseed_chunks
+        budget, spent, last = self.config.reseed_work_per_update if spread else 2**62, 0, 0
+        while spent + last <= budget:  # the next count will cost about what the last one did
+            try:
+                last = next(self._reseed_job)
+            except StopIteration:
+                self._reseed_job = None
+                return
+            spent += last
+
+    def _reseed(self) -> Generator[int, None, None]:
+        """The multi-start as a job: it yields the work of each wall count, and more than any budget
+        after a start (one start per update)."""
+        p, k = self.problem(self._subsample()), self.config.huber_k
+        end_of_start = 2**62 + 1  # more than any budget: the update's share ends with the start
+        results = []
+        for seed in self.seeds(p)[1:]:
+            results.append((yield from gauss_newton_steps(seed, p, k, self.config.iterations_per_update + 2)))
+            yield end_of_start
         assert self._theta is not None
+        meter = WorkMeter(self.walls)
         current = huber_cost(residuals(self._theta, p), k)
-        best = min(self._reseed, key=lambda r: r[1])
+        yield meter.take()
+        best = min(results, key=lambda r: r[1])
         # On a subsample a start fitted to it looks better than it is: ask for a clear win there.
         margin = RESEED_MARGIN + 0.01 * current if self.chunks.size > self.config.reseed_chunks else 0.0
-        if best[1] < current - margin:
-            self._theta = best[0]
-            self.switches += 1
-            # Relinearise a few windows now; the round-robin brings the rest within n / window updates.
-            n, k = self.chunks.size, 4 * self.config.window_chunks
-            self._relinearise((self.terms.cursor + np.arange(min(k, n))) % n)
-            self.terms.cursor = (self.terms.cursor + min(k, n)) % n
+        if best[1] >= current - margin:
+            return
+        self._theta = best[0]
+        self.switches += 1
+        # Relinearise a few windows; the round-robin brings the rest within n / window updates.
+        for _ in range(4):
+            n, w = self.chunks.size, self.config.window_chunks
+            self._relinearise((self.terms.cursor + np.arange(min(w, n))) % n)
+            self.terms.cursor = (self.terms.cursor + min(w, n)) % n
+            yield meter.take()
 
     def _subsample(self) -> np.ndarray | None:
         n = self.chunks.size

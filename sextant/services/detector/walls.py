@@ -12,6 +12,7 @@ mirror solution beyond the map otherwise fits weak readings about as well as the
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
@@ -28,11 +29,23 @@ BOUNDS_MARGIN_M = 1.0
 
 @dataclass(frozen=True)
 class FloorWalls:
-    """One floor's attenuating segments, sorted by owner, with each owner group's first column."""
+    """One floor's attenuating segments, sorted by owner, with a uniform grid over them.
+
+    ``crossings`` is asked for every candidate position of every solve, so it must not test every
+    wall against every path: the grid lists, per cell, the walls whose (slightly widened) bounding box
+    touches it, and a path is tested only against the walls of the cells it passes through.
+    """
 
     p1: np.ndarray  # (S, 2)
     p2: np.ndarray  # (S, 2)
+    d: np.ndarray  # (S, 2) p2 - p1
     group_start: np.ndarray  # (G,) first column of each owner's run
+    group: np.ndarray  # (S,) owner group of each segment
+    origin_m: np.ndarray  # (2,) lower corner of the grid
+    cell_m: float
+    shape: tuple[int, int]  # cells along x, along y
+    cell_start: np.ndarray  # (nx * ny + 1,) CSR offsets into cell_walls
+    cell_walls: np.ndarray  # segment indices, cell by cell
 
     @staticmethod
     def build(segments: Segments) -> FloorWalls:
@@ -40,11 +53,55 @@ class FloorWalls:
         owner = np.where(segments.owner[keep] >= 0, segments.owner[keep], -1 - np.arange(int(keep.sum())))
         order = np.argsort(owner, kind="stable")
         owner = owner[order]
-        starts = np.flatnonzero(np.r_[True, owner[1:] != owner[:-1]]) if owner.size else np.zeros(0, int)
-        return FloorWalls(segments.p1[keep][order], segments.p2[keep][order], starts)
+        is_start = np.r_[True, owner[1:] != owner[:-1]] if owner.size else np.zeros(0, bool)
+        p1, p2 = segments.p1[keep][order], segments.p2[keep][order]
+        groups = np.flatnonzero(is_start), np.cumsum(is_start) - 1
+        return FloorWalls(p1, p2, p2 - p1, *groups, *_grid(p1, p2))
 
     def __len__(self) -> int:
         return int(self.p1.shape[0])
+
+    def cells_of(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Grid indices (ix, iy) of points, clipped to the grid (outside it no wall is near)."""
+        rel = (xy - self.origin_m) / self.cell_m
+        ix = np.clip(np.floor(rel[..., 0]).astype(np.int64), 0, self.shape[0] - 1)
+        iy = np.clip(np.floor(rel[..., 1]).astype(np.int64), 0, self.shape[1] - 1)
+        return ix, iy
+
+
+CALL_WORK = 1000  # a count's fixed cost (sampling the paths, numpy calls), in tested pairs
+GRID_MAX_CELLS = 1 << 20  # per floor: 8 MB of offsets at most
+WALL_BOX_MARGIN_M = 1e-3  # a wall is listed in every cell within this of it, against rounding
+
+
+Grid = tuple[np.ndarray, float, tuple[int, int], np.ndarray, np.ndarray]
+
+
+def _grid(p1: np.ndarray, p2: np.ndarray) -> Grid:
+    """(origin, cell size, shape, CSR offsets, segment indices) of the grid over the segments: about
+    one wall per cell, at most ``GRID_MAX_CELLS`` cells."""
+    if p1.shape[0] == 0:
+        return np.zeros(2), 1.0, (1, 1), np.zeros(2, np.int64), np.zeros(0, np.int64)
+    lo = np.minimum(p1, p2).min(axis=0) - 1.0
+    hi = np.maximum(p1, p2).max(axis=0) + 1.0
+    extent = hi - lo
+    area = float(extent[0] * extent[1])
+    cell = max(1.0, math.sqrt(area / p1.shape[0]), math.sqrt(area / GRID_MAX_CELLS))
+    shape = (int(extent[0] // cell) + 1, int(extent[1] // cell) + 1)
+    box_lo = np.floor((np.minimum(p1, p2) - WALL_BOX_MARGIN_M - lo) / cell).astype(np.int64)
+    box_hi = np.floor((np.maximum(p1, p2) + WALL_BOX_MARGIN_M - lo) / cell).astype(np.int64)
+    box_lo = np.clip(box_lo, 0, np.array(shape) - 1)
+    box_hi = np.clip(box_hi, 0, np.array(shape) - 1)
+    nx_per = box_hi[:, 0] - box_lo[:, 0] + 1
+    ny_per = box_hi[:, 1] - box_lo[:, 1] + 1
+    seg = np.repeat(np.arange(p1.shape[0]), nx_per * ny_per)
+    k = np.arange(seg.size) - np.repeat(np.cumsum(nx_per * ny_per) - nx_per * ny_per, nx_per * ny_per)
+    ix = box_lo[seg, 0] + k % nx_per[seg]
+    iy = box_lo[seg, 1] + k // nx_per[seg]
+    cell_id = iy * shape[0] + ix
+    order = np.argsort(cell_id, kind="stable")
+    counts = np.bincount(cell_id, minlength=shape[0] * shape[1])
+    return lo, cell, shape, np.r_[0, np.cumsum(counts)], seg[order]
 
 
 class WallMap:
@@ -52,6 +109,9 @@ class WallMap:
 
     def __init__(self, by_floor: Mapping[int, Segments], margin_m: float = BOUNDS_MARGIN_M) -> None:
         self.floors = {int(f): FloorWalls.build(s) for f, s in by_floor.items()}
+        self.work = 0
+        """Counting done so far, in path-wall pairs tested (plus ``CALL_WORK`` per call): callers
+        that must bound the time of an update spread their counts by it."""
         ends = [np.vstack([s.p1, s.p2]) for s in by_floor.values() if len(s)]
         self.bounds_m: tuple[np.ndarray, np.ndarray] | None = None
         """Lower and upper corner of the mapped area (x, y), widened by the margin; a phone is inside."""
@@ -73,29 +133,53 @@ class WallMap:
             if walls is None or len(walls) == 0:
                 continue
             sel = np.flatnonzero(floor == f)
-            out[sel] = _count(point_xy, receiver_xy[sel], walls)
+            out[sel], pairs = _count(point_xy, receiver_xy[sel], walls)
+            self.work += pairs + CALL_WORK
         return out
 
 
-def _count(a: np.ndarray, b: np.ndarray, walls: FloorWalls) -> np.ndarray:
-    """Proper crossings of the segments a → b[i] with the walls, distinct owners per path."""
-    lo, hi = np.minimum(b, a), np.maximum(b, a)  # (P, 2)
-    near = (
-        (np.minimum(walls.p1[:, 0], walls.p2[:, 0])[None, :] <= hi[:, None, 0])
-        & (np.maximum(walls.p1[:, 0], walls.p2[:, 0])[None, :] >= lo[:, None, 0])
-        & (np.minimum(walls.p1[:, 1], walls.p2[:, 1])[None, :] <= hi[:, None, 1])
-        & (np.maximum(walls.p1[:, 1], walls.p2[:, 1])[None, :] >= lo[:, None, 1])
+def _path_cells(a: np.ndarray, b: np.ndarray, walls: FloorWalls) -> tuple[np.ndarray, np.ndarray]:
+    """(path index, cell id) of every grid cell the segments a → b[i] pass through.
+
+    Points every half cell along each path; where two consecutive points are in diagonal cells the
+    path passes one of the two others, so both are taken: every cell touched is listed (a cell may
+    be listed twice, never missed).
+    """
+    length = np.linalg.norm(b - a, axis=1)
+    n = np.ceil(length / (0.5 * walls.cell_m)).astype(np.int64) + 2  # points per path, ends included
+    path = np.repeat(np.arange(b.shape[0]), n)
+    first = np.cumsum(n) - n
+    t = (np.arange(path.size) - first[path]) / (n[path] - 1)
+    ix, iy = walls.cells_of(a + t[:, None] * (b[path] - a))
+    nx = walls.shape[0]
+    cell = iy * nx + ix
+    same = path[1:] == path[:-1]
+    new = np.r_[True, ~same | (cell[1:] != cell[:-1])]
+    diagonal = same & (ix[1:] != ix[:-1]) & (iy[1:] != iy[:-1])
+    return (
+        np.concatenate([path[new], path[1:][diagonal], path[1:][diagonal]]),
+        np.concatenate([cell[new], (iy[1:] * nx + ix[:-1])[diagonal], (iy[:-1] * nx + ix[1:])[diagonal]]),
     )
-    hit = np.zeros(near.shape, bool)
-    pi, si = np.nonzero(near)
-    if pi.size:
-        r = b[pi] - a  # path direction
-        s = walls.p2[si] - walls.p1[si]
-        qp = walls.p1[si] - a
-        denom = r[:, 0] * s[:, 1] - r[:, 1] * s[:, 0]
-        ok = np.abs(denom) > 1e-12
-        safe = np.where(ok, denom, 1.0)
-        t = (qp[:, 0] * s[:, 1] - qp[:, 1] * s[:, 0]) / safe
-        u = (qp[:, 0] * r[:, 1] - qp[:, 1] * r[:, 0]) / safe
-        hit[pi, si] = ok & (t > 0.0) & (t < 1.0) & (u >= 0.0) & (u <= 1.0)
-    return np.maximum.reduceat(hit, walls.group_start, axis=1).sum(axis=1).astype(float)
+
+
+def _count(a: np.ndarray, b: np.ndarray, walls: FloorWalls) -> tuple[np.ndarray, int]:
+    """Proper crossings of the segments a → b[i] with the walls, distinct owners per path, and the
+    number of pairs tested: only the walls listed in the grid cells a path passes through."""
+    path, cells = _path_cells(a, b, walls)
+    start, stop = walls.cell_start[cells], walls.cell_start[cells + 1]
+    per = stop - start
+    pi = np.repeat(path, per)
+    # A wall listed in several cells of a path is tested (and hit) more than once: counted once below.
+    si = walls.cell_walls[np.repeat(start - np.cumsum(per) + per, per) + np.arange(int(per.sum()))]
+    rx, ry = (b[:, 0] - a[0])[pi], (b[:, 1] - a[1])[pi]  # path directions
+    sx, sy = walls.d[si, 0], walls.d[si, 1]
+    qx, qy = walls.p1[si, 0] - a[0], walls.p1[si, 1] - a[1]
+    denom = rx * sy - ry * sx
+    ok = np.abs(denom) > 1e-12
+    safe = np.where(ok, denom, 1.0)
+    t = (qx * sy - qy * sx) / safe
+    u = (qx * ry - qy * rx) / safe
+    hit = ok & (t > 0.0) & (t < 1.0) & (u >= 0.0) & (u <= 1.0)
+    groups = len(walls.group_start)
+    crossed = np.unique(pi[hit] * groups + walls.group[si[hit]])  # distinct owners per path
+    return np.bincount(crossed // groups, minlength=b.shape[0]).astype(float), int(pi.size)
