@@ -52,6 +52,7 @@ from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.services.mission.core import COMMAND_STREAM, MissionConfig, MissionCore, Phase
 from sextant.services.mission.marking import run_up
+from sextant.services.mission.plan import plan, route_length_m
 from sextant.world.map import read_dxf
 from sextant.world.mission import MissionPoint, first_coords, read_mission, text_directions
 
@@ -329,7 +330,30 @@ def metrics(run: MarkingRun) -> dict[str, Any]:
         "mission_time_s": run.mission_time_s,
         "route_m": run.route_m,
         "finished": run.finished,
+        "marks": _marks(run, errors),
+        "time_by_activity_s": dict(sorted(run.core.time_s.items())) if run.core else {},
+        "odometry_m_by_activity": dict(sorted(run.core.route_m.items())) if run.core else {},
     }
+
+
+def _marks(run: MarkingRun, errors: dict[int, tuple[float, float]]) -> list[dict[str, Any]]:
+    """Per marked point: the error, the gate's 95 % radius the mission marked with, the attempt."""
+    out = []
+    for r in run.results:
+        if r.marked and r.point_id.isdigit() and int(r.point_id) in errors:
+            ex, ey = errors[int(r.point_id)]
+            sigma = math.sqrt(r.covariance[0]) if len(r.covariance) else math.nan
+            out.append(
+                {
+                    "id": int(r.point_id),
+                    "error_mm": math.hypot(ex, ey) * 1e3,
+                    "error_x_mm": ex * 1e3,
+                    "error_y_mm": ey * 1e3,
+                    "gate_radius95_mm": sigma * 2.4477 * 1e3,
+                    "attempt": r.attempts,
+                }
+            )
+    return out
 
 
 TARGETS = {
@@ -401,6 +425,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="pose source: the real estimator, or labelled noisy truth (mission-only figures)",
     )
     parser.add_argument("--sigma-mm", type=float, default=3.0, help="noisy-truth position sigma")
+    parser.add_argument(
+        "--order",
+        choices=["planned", "file"],
+        default="planned",
+        help="mark in the planned block order (`sextant mission plan`, the first block first) or the file's",
+    )
     parser.add_argument("--time-limit-h", type=float, default=5.0, help="simulated hours per seed")
     parser.add_argument("--json", type=Path, required=True, help="write the metrics here (plots beside)")
 
@@ -447,6 +477,12 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
     points = read_mission(venue / "mission.xml")
     if n:
         points = first_coords(points, n)
+    if args.order == "planned":
+        planned = plan(points)
+        log.info(
+            "seed %d: planned order, %.0f m -> %.0f m", seed, route_length_m(points), route_length_m(planned)
+        )
+        points = planned
     start = operator_start(points)
     poses: PoseSource
     if args.pose == "estimator":
@@ -484,6 +520,7 @@ def _conditions(
         "estimator": dataclasses.asdict(EstimatorConfig()) if args.pose == "estimator" else None,
         "seeds": seeds,
         "points_limit": n or "all",
+        "order": f"{args.order} (planned: `sextant mission plan`, block order only, first block first)",
         "map": "map.dxf of the generated venue (CAD error, moved walls, missing/extra objects)",
         "sensors": {k: str(v) for k, v in dataclasses.asdict(SimConfig()).items()},
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
@@ -497,7 +534,7 @@ def _conditions(
 
 def _print_table(figures: dict[str, Any]) -> None:
     for key, value in figures.items():
-        if key in ("conditions", "per_seed", "unmarked"):
+        if key in ("conditions", "per_seed", "unmarked", "marks"):
             continue
         shown = f"{value:.1f}" if isinstance(value, float) else value
         print(f"{key:24s} {shown}")

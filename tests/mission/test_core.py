@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 
 from sextant.schemas import Bumpers, MissionCommand, MissionState, PoseEstimate, PoseStatus, WheelOdometry
-from sextant.services.mission.core import MissionConfig, MissionCore, Phase
+from sextant.services.mission.core import MissionConfig, MissionCore, Phase, SettleWatch
+from sextant.services.mission.marking import GateDecision
+from sextant.world.geometry import Pose2
 from sextant.world.mission import MissionPoint
 
 NS = 1_000_000_000
@@ -220,3 +222,16 @@ def test_a_point_whose_pose_fails_both_ways_is_deferred_once_then_failed():
     marks = _streams(feed.outputs, "mark")
     assert [m.point_id for m in marks] == ["2"] and not marks[0].marked
     assert marks[0].failure_reason.count("not settled") == 4  # two rounds, both directions
+
+
+def test_settling_allows_for_odometry_error_while_driving_only():
+    watch = SettleWatch(settle_s=1.0, drift_m=0.003, drift_per_m=0.01)
+    ok = GateDecision(True, "ok", 0.005)
+    t0 = 1_000 * NS
+    for i in range(21):  # the correction creeps 10 mm in the window (3.5 mm between its thirds)
+        watch.add(t0 + i * NS // 20, ok, True, Pose2(0.0005 * i, 0.0, 0.0))
+    here = Pose2(0.0, 0.0, 0.0)
+    assert not watch.settled(t0 + NS, here)  # standing: the estimate still moves
+    assert "still moving" in watch.reason
+    assert watch.settled(t0 + NS, here, travelled_m=0.45)  # 0.45 m driven: within 3 + 4.5 mm
+    assert not watch.settled(t0 + NS, here, travelled_m=0.02)  # 3.2 mm allowed

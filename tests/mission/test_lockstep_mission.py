@@ -15,6 +15,7 @@ import pytest
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
 from sextant.eval.marking import NoisyTruthPose, mark_errors_m, metrics, run_mission
+from sextant.services.mission.core import MissionConfig
 from sextant.world.mission import first_coords, read_mission
 
 
@@ -64,3 +65,20 @@ def test_uncertain_heading_is_retried_in_reverse_then_failed(hall: Path):
     result = {r.point_id: r for r in failed.results}[str(target.id)]
     assert not result.marked and result.attempts == 2 and "uncertainty" in result.failure_reason
     assert target.id not in mark_errors_m(failed)  # nothing printed for it
+
+
+def test_points_on_one_line_are_entered_moving_and_sooner(hall: Path):
+    """After a point's text2 the robot is on the next run-up's line: it goes on without stopping."""
+    points = first_coords(read_mission(hall / "mission.xml"), 4)  # one line of a stand
+    flying = run_mission(hall, points, seed=5, time_limit_s=600)
+    standing = run_mission(hall, points, config=MissionConfig(flying_start=False), seed=5, time_limit_s=600)
+    for run in (flying, standing):
+        assert metrics(run)["points_marked"] == 4, [r.failure_reason for r in run.results]
+        errors = np.array(list(mark_errors_m(run).values()))
+        assert np.hypot(errors[:, 0], errors[:, 1]).max() < 0.015
+    assert flying.core is not None and standing.core is not None
+    assert "align" not in flying.core.time_s and "settle" not in flying.core.time_s  # never stopped
+    assert flying.mission_time_s < standing.mission_time_s - 4 * 1.0, (
+        flying.core.time_s,
+        standing.core.time_s,
+    )

@@ -110,3 +110,33 @@ def test_alerts_reach_the_base_and_the_phone_once_per_condition(procs, write_con
         assert [p.marked for p in report if p.is_coord] == [True, True]
     finally:
         modem.close()
+
+
+def test_with_plan_order_a_loaded_job_is_marked_in_the_planned_block_order(
+    procs, write_config, bus_port, tmp_path
+):
+    # Blocks A (x 10-14 m), C (x 40-44 m), B (x 20-24 m) in that order: planned, B comes before C.
+    points = [
+        MissionPoint(i + 1, "F", False, True, f"{block}:{n}", f"{block}:{n}", x * 1000.0, 10000.0)
+        for i, (block, n, x) in enumerate(
+            [("A", 1, 10), ("A", 2, 14), ("C", 1, 40), ("C", 2, 44), ("B", 1, 20), ("B", 2, 24)]
+        )
+    ]
+    write_mission(tmp_path / "fair.xml", points)
+    config = write_config(f'[mission]\njobs_dir = "{tmp_path}"\nplan_order = true\n')
+    mission = Output(procs.sextant("-v", "run", "mission", "--robot", "r1", "--config", str(config)))
+    report = tmp_path / "fair.report.xml"
+    with Bus.open(BusConfig(port=bus_port), "test", "operator") as bus:
+        wait_for(lambda: "mission" in mission.text(), 20, "the mission service up")
+
+        def deselect() -> bool:  # loads the job and rewrites its report (nothing lies in the box)
+            cmd = MissionCommand(state=MissionState.MISSION_STATE_UNKNOWN, job="fair")
+            cmd.deselect_boxes_m.extend([0.0, 0.0, 1.0, 1.0])
+            cmd.header.stamp_ns = bus.now_ns()
+            bus.publish("mission_cmd", cmd, robot="r1")
+            time.sleep(0.5)
+            return report.exists()
+
+        wait_for(deselect, 20, f"the report written\n{mission.text()}")
+    assert [p.text1 for p in read_mission(report)] == ["A:1", "A:2", "B:1", "B:2", "C:1", "C:2"]
+    assert "planned order, 62 m -> 34 m" in mission.text()

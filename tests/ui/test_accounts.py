@@ -144,3 +144,60 @@ def test_the_operators_command_refuses_a_repository_and_a_short_password(tmp_pat
     assert not (tmp_path / "repo" / "ops").exists()
     short = _operators("--file", str(tmp_path / "ops"), "add", "a", "--password-stdin", stdin="short")
     assert short.returncode == 2 and "at least 10 characters" in short.stderr
+
+
+def _restarted(tmp_path: Path, clock: Clock) -> acc.Sessions:
+    """The service started again on the same accounts file."""
+    sessions = acc.Sessions(tmp_path / "ops", lifetime_s=3600.0, idle_s=600.0, clock=clock)
+    sessions.reload()
+    return sessions
+
+
+def test_sessions_survive_a_restart_kept_as_hashes_in_a_private_file(tmp_path: Path):
+    clock = Clock()
+    first = _sessions(tmp_path, clock)
+    token, _ = first.login("alice", PASSWORD)  # type: ignore[misc]
+    gone = first.login("alice", PASSWORD)[0]  # type: ignore[index]
+    first.logout(gone)
+    store = tmp_path / "ops.sessions"
+    assert stat.S_IMODE(store.stat().st_mode) == 0o600
+    text = store.read_text()
+    assert token not in text and gone not in text and "$scrypt$" not in text  # hashes only
+    clock.t += 300.0
+    again = _restarted(tmp_path, clock)
+    session = again.get(token)
+    assert session is not None and session.user == "alice" and session.may_command
+    assert again.get(gone) is None  # logged out before the restart
+    clock.t += 3300.0  # the lifetime counts from the first login, not from the restart
+    assert _restarted(tmp_path, clock).get(token) is None
+
+
+def test_a_session_kept_over_a_restart_ends_when_its_password_changed(tmp_path: Path):
+    clock = Clock()
+    token = _sessions(tmp_path, clock).login("alice", PASSWORD)[0]  # type: ignore[index]
+    acc.write_accounts(
+        tmp_path / "ops", {"alice": acc.Account("alice", "operator", acc.hash_password("x" * 12))}
+    )
+    assert _restarted(tmp_path, clock).get(token) is None
+
+
+@pytest.mark.parametrize(
+    ("content", "mode", "error"),
+    [
+        ('{"sessions": [{"key": "x"}]}', 0o600, "bad sessions file, no session kept"),
+        ("not json", 0o600, "bad sessions file, no session kept"),
+        (None, 0o644, "open to others (mode 644): ignored"),  # the good file, readable by all
+    ],
+)
+def test_a_bad_or_open_sessions_file_gives_no_session_and_says_why(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture, content: str | None, mode: int, error: str
+):
+    clock = Clock()
+    token = _sessions(tmp_path, clock).login("alice", PASSWORD)[0]  # type: ignore[index]
+    store = tmp_path / "ops.sessions"
+    if content is not None:
+        store.write_text(content)
+    store.chmod(mode)
+    with caplog.at_level("ERROR"):
+        assert _restarted(tmp_path, clock).get(token) is None
+    assert f"{store}: " in caplog.text and error in caplog.text

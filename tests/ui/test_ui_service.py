@@ -346,6 +346,61 @@ def test_with_the_fleet_ca_as_client_ca_only_a_certificate_of_the_fleet_gets_in(
     conn.close()
 
 
+def test_a_session_goes_on_after_the_ui_restarts(start_ui, accounts: Path):
+    page = start_ui(f'accounts = "{accounts}"')
+    assert page.login(*OPERATOR)[0] == 200
+    start_ui.proc.terminate()  # type: ignore[attr-defined]
+    start_ui.proc.communicate(timeout=20)  # type: ignore[attr-defined]
+    store = accounts.with_name("operators.sessions")
+    token = page.cookie.split("=", 1)[1]
+    assert stat.S_IMODE(store.stat().st_mode) == 0o600 and token and token not in store.read_text()
+    again = start_ui(f'accounts = "{accounts}"')
+    assert again.request("GET", "/api/me")[0] == 401
+    again.cookie = page.cookie  # the browser still holds its cookie
+    assert again.request("GET", "/api/me") == (200, {"user": "alice", "role": "operator"})
+    assert again.command({"robot": "r1", "action": "pause"})[0] == 200
+
+
+def _https(port: int, context: ssl.SSLContext, method: str, path: str, body: str = "", cookie: str = ""):
+    conn = http.client.HTTPSConnection("localhost", port, context=context, timeout=10)
+    headers = {"Content-Type": "application/x-www-form-urlencoded", **({"Cookie": cookie} if cookie else {})}
+    conn.request(method, path, body=body or None, headers=headers)
+    resp = conn.getresponse()
+    out = resp.status, json.loads(resp.read()), (resp.getheader("Set-Cookie") or "").split(";", 1)[0]
+    conn.close()
+    return out
+
+
+@pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
+def test_with_client_certificates_a_browser_is_its_certificates_account_only(
+    start_ui, accounts: Path, tmp_path: Path
+):
+    pki = tmp_path / "pki"
+    for args in (("init",), ("base",), ("robot", "alice"), ("robot", "bob")):
+        done = subprocess.run([sys.executable, "-m", "sextant", "certs", "--dir", str(pki), *args],
+                              capture_output=True, text=True)  # fmt: skip
+        assert done.returncode == 0, done.stderr
+    tls_keys = f'tls_cert = "{pki}/base.pem"\ntls_key = "{pki}/base.key"\ntls_client_ca = "{pki}/ca.pem"'
+    page = start_ui(f'accounts = "{accounts}"\n{tls_keys}')
+    browsers = {}
+    for name in ("alice", "bob"):
+        browsers[name] = ssl.create_default_context(cafile=str(pki / "ca.pem"))
+        browsers[name].load_cert_chain(str(pki / f"{name}.pem"), str(pki / f"{name}.key"))
+    as_bob = f"user={VIEWER[0]}&password={VIEWER[1]}"
+    status, body, _ = _https(page.port, browsers["alice"], "POST", "/login", as_bob)
+    assert (
+        status == 403 and "certificate belongs to 'alice': log in as" in body["error"]
+    )  # right password, wrong browser
+    status, body, cookie = _https(
+        page.port, browsers["alice"], "POST", "/login", f"user={OPERATOR[0]}&password={OPERATOR[1]}"
+    )
+    assert status == 200 and cookie.startswith("sx_session=")
+    assert _https(page.port, browsers["alice"], "GET", "/api/me", cookie=cookie)[0] == 200
+    status, body, _ = _https(page.port, browsers["bob"], "GET", "/api/me", cookie=cookie)  # a copied cookie
+    assert status == 401 and "belongs to 'bob', not to the session's 'alice'" in body["error"]
+    assert _https(page.port, browsers["bob"], "POST", "/login", as_bob)[0] == 200
+
+
 def test_off_loopback_without_tls_the_ui_does_not_start(procs, write_config, accounts: Path):
     config = write_config(f'[ui]\nhost = "0.0.0.0"\nport = {free_port()}\naccounts = "{accounts}"\n')
     proc = procs.sextant("run", "ui", "--robot", "base", "--config", str(config))

@@ -87,6 +87,8 @@ class MissionConfig:
     job: str = ""
     """Mission loaded at start ("" = wait for the operator to choose)."""
     autostart: bool = False
+    plan_order: bool = False
+    """Reorder a loaded job's blocks for a shorter route (as ``sextant mission plan``), first block first."""
     laser_x_m: float = 0.15
     laser_y_m: float = 0.0
     laser_yaw_rad: float = 0.0
@@ -104,12 +106,26 @@ class MissionConfig:
     settle_s: float = 1.0
     """The estimate must have passed the gate and held still (see :class:`SettleWatch`) this long."""
     settle_drift_m: float = 0.003
-    """The largest trend of the estimator's correction of the current position within ``settle_s``."""
+    """The largest trend of the estimator's correction of the current position within ``settle_s``,"""
+    settle_drift_per_m: float = 0.01
+    """plus this much per metre driven within the window (odometry's own error, which the
+    estimator corrects while the robot moves)."""
     settle_still_s: float = 2.0
     """Standing this long without a settled estimate starts a look-around (0: never)."""
     settle_timeout_s: float = 30.0
     """The longest wait (standing and looking around) for a settled estimate at one run-up start."""
     status_period_s: float = 5.0
+    flying_start: bool = True
+    """Lined up behind a run-up (as after the previous point's text2 on the same line), follow its
+    line without stopping and enter the run-up moving, when the estimate has settled by then."""
+    flying_settle_m: float = 0.3
+    """On a flying start, the straight run at print speed before the first print (the robot has
+    followed the line since before the run-up: only the speed must settle)."""
+    line_up_lateral_m: float = 0.03
+    line_up_heading_rad: float = math.radians(3.0)
+    """Lined up: this close to the run-up's line and its heading."""
+    approach_decel_mps2: float = 0.25
+    """Braking planned into a run-up (the base brakes at 0.3 m/s^2)."""
     nav: NavConfig = field(default_factory=NavConfig)
     marking: MarkingConfig = field(default_factory=MarkingConfig)
     grid: GridConfig = field(default_factory=GridConfig)
@@ -117,12 +133,18 @@ class MissionConfig:
     def validate(self) -> None:
         if self.progress_timeout_s <= 0 or self.arrive_m <= 0:
             raise ValueError("progress_timeout_s and arrive_m: must be positive")
+        if self.settle_drift_per_m < 0:
+            raise ValueError("settle_drift_per_m: must not be negative")
         if self.settle_s < 0 or self.settle_drift_m <= 0 or self.settle_timeout_s <= self.settle_s:
             raise ValueError(
                 "settle_s must not be negative, settle_drift_m positive, settle_timeout_s above settle_s"
             )
         if self.settle_still_s and self.settle_still_s <= self.settle_s:
             raise ValueError("settle_still_s: must be above settle_s (or 0: no look-around)")
+        if not 0 < self.flying_settle_m <= self.marking.settle_m or self.approach_decel_mps2 <= 0:
+            raise ValueError(
+                "flying_settle_m: must be within (0, marking.settle_m]; approach_decel_mps2: positive"
+            )
         if not 0.0 <= self.battery_low_fraction < 1.0:
             raise ValueError("battery_low_fraction: must be within [0, 1)")
         self.nav.validate()
@@ -165,6 +187,8 @@ class Attempt:
     look_left_rad: float = 0.0
     """How much of the look-around's full turn is still to go."""
     look_yaw_rad: float = 0.0
+    flying: bool = False
+    """Entered the run-up moving along its line (print speed only for ``flying_settle_m``)."""
 
 
 class OdomAnchor:
@@ -216,8 +240,8 @@ class SettleWatch:
     its spread over the window is how far the estimate of *here* still moves.
     """
 
-    def __init__(self, settle_s: float, drift_m: float) -> None:
-        self.settle_ns, self.drift_m = int(settle_s * NS), drift_m
+    def __init__(self, settle_s: float, drift_m: float, drift_per_m: float = 0.0) -> None:
+        self.settle_ns, self.drift_m, self.drift_per_m = int(settle_s * NS), drift_m, drift_per_m
         self._since_ns: int | None = None
         self._history: deque[tuple[int, Pose2]] = deque()
         self.reason = "no pose estimate"
@@ -236,7 +260,8 @@ class SettleWatch:
         while self._history and self._history[0][0] < stamp_ns - self.settle_ns:
             self._history.popleft()
 
-    def settled(self, now_ns: int, odom: Pose2 | None) -> bool:
+    def settled(self, now_ns: int, odom: Pose2 | None, travelled_m: float = 0.0) -> bool:
+        """``travelled_m``: how far the robot moved within the window (odometry)."""
         if self._since_ns is None or odom is None or not self._history:
             return False
         if now_ns - self._since_ns < self.settle_ns:
@@ -246,7 +271,7 @@ class SettleWatch:
         # The means of the window's thirds move with a trend or a jump, not with the jitter.
         means = [part.mean(axis=0) for part in np.array_split(here, 3) if len(part)]
         drift = max((float(np.linalg.norm(b - a)) for a, b in itertools.pairwise(means)), default=0.0)
-        if drift > self.drift_m:
+        if drift > self.drift_m + self.drift_per_m * travelled_m:
             self.reason = f"estimate still moving: {drift * 1e3:.1f} mm in {self.settle_ns / NS:.1f} s"
             return False
         self.reason = "settled"
@@ -274,7 +299,7 @@ class MissionCore:
         self.navigator = Navigator(config.nav)
         self.grid = OccupancyGrid(config.grid)
         self.anchor = OdomAnchor()
-        self.settle = SettleWatch(config.settle_s, config.settle_drift_m)
+        self.settle = SettleWatch(config.settle_s, config.settle_drift_m, config.settle_drift_per_m)
         self.latch = alerts.AlertLatch(robot)
         self.pose: Pose2 | None = None
         self.velocity = (0.0, 0.0)
@@ -295,6 +320,13 @@ class MissionCore:
         self._started_ns = 0
         self.failed = 0
         self.marked = sum(p.marked for p in self.points if p.is_coord)
+        self.time_s: dict[str, float] = {}
+        """Seconds spent per activity (:meth:`activity`) while running: where the mission time goes."""
+        self.route_m: dict[str, float] = {}
+        """Metres driven per activity."""
+        self._last_cycle: tuple[int, Pose2] | None = None
+        self._printing_until_ns = 0
+        """A text is being printed until then: the robot keeps print speed."""
 
     # -- the Core contract -----------------------------------------------------------------------
 
@@ -461,8 +493,24 @@ class MissionCore:
 
     # -- the control cycle -----------------------------------------------------------------------
 
+    def activity(self) -> str:
+        """What the robot does now, finer than the phase: the turn before text2 is its own."""
+        att = self._attempt
+        if self.phase == Phase.TEXT2 and att is not None and att.text2_start_m is None:
+            return "text2-turn"
+        return self.phase.value
+
+    def _account(self, stamp_ns: int, odom: Pose2) -> None:
+        if self._last_cycle is not None and self.phase not in (Phase.IDLE, Phase.PAUSED, Phase.DONE):
+            key, (t, p) = self.activity(), self._last_cycle
+            self.time_s[key] = self.time_s.get(key, 0.0) + (stamp_ns - t) / NS
+            d = math.hypot(odom.x_m - p.x_m, odom.y_m - p.y_m)
+            self.route_m[key] = self.route_m.get(key, 0.0) + d
+        self._last_cycle = (stamp_ns, odom)
+
     def _cycle(self, odom: WheelOdometry) -> list[Output]:
         self.now_ns = odom.header.stamp_ns
+        self._account(self.now_ns, Pose2(odom.x_m, odom.y_m, odom.yaw_rad))
         self.anchor.add_odom(self.now_ns, Pose2(odom.x_m, odom.y_m, odom.yaw_rad))
         self.pose = self.anchor.map_pose()
         self.velocity = (odom.linear_mps, odom.angular_radps)
@@ -520,13 +568,74 @@ class MissionCore:
         if to_point < cfg.occupied_check_m and len(self.grid.obstacles_near(point.x_m, point.y_m, 0.12)):
             return [self._stop_cmd(), *self._fail_point("occupied: an obstacle stands on the point")]
         goal = att.run.start_m
+        if cfg.flying_start and self._lined_up(att.run, pose):
+            return self._approach(att, pose)
         if math.dist(here, goal) < cfg.arrive_m:
             self.phase = Phase.ALIGN
             return self._align()
         cmd = self.navigator.step(
-            self.now_ns / NS, pose, self.velocity, goal, self.grid, self.config.marking.cycle_s
+            self.now_ns / NS,
+            pose,
+            self.velocity,
+            goal,
+            self.grid,
+            self.config.marking.cycle_s,
+            self._speed_cap(),
         )
         return [self._vel(cmd.linear_mps, cmd.angular_radps)]
+
+    def _lined_up(self, run: RunUp, pose: Pose2) -> bool:
+        """Behind the run-up's start, on its line, heading along it, with the line ahead clear."""
+        cfg, here = self.config, (pose.x_m, pose.y_m)
+        along = run.along_m(here)
+        if along >= cfg.arrive_m or abs(run.lateral_m(here)) > cfg.line_up_lateral_m:
+            return False
+        if abs(float(wrap_angle(pose.yaw_rad - run.yaw_rad))) > cfg.line_up_heading_rad:
+            return False
+        ts = np.linspace(0.0, max(-along, 0.0), max(2, int(-along / 0.1)))
+        pts = np.array(here) + ts[:, None] * _unit(run.yaw_rad)
+        return bool(np.all(self.grid.clearance_at(pts) > cfg.nav.robot_radius_m * 0.8))
+
+    def _settled(self) -> bool:
+        now, back = self.anchor.odom_at(self.now_ns), self.anchor.odom_at(self.now_ns - self.settle.settle_ns)
+        travelled = math.hypot(now.x_m - back.x_m, now.y_m - back.y_m) if now and back else 0.0
+        return self.settle.settled(self.now_ns, now, travelled)
+
+    def _ready_to_mark(self, att: Attempt) -> bool:
+        """Settled estimate, the gate passes, the run-up is clear: the run-up may start at once."""
+        if not self._settled():
+            return False
+        return pose_gate(self._estimate, self.now_ns, self.config.marking).ok and self._run_up_clear(att.run)
+
+    def _approach(self, att: Attempt, pose: Pose2) -> list[Output]:
+        """Follow the run-up's line to its start: with a settled estimate the run-up begins moving
+        (braking to print speed ``flying_settle_m`` before the first print), else stop at the start
+        and go the standing way (align, settle, look around)."""
+        cfg, mk, run = self.config, self.config.marking, att.run
+        along = run.along_m((pose.x_m, pose.y_m))
+        ready = along > -1.0 and self._ready_to_mark(att)
+        if ready and along >= 0.0:
+            att.flying = True
+            self.phase = Phase.RUNUP
+            return self._runup()
+        if not ready and math.dist((pose.x_m, pose.y_m), run.start_m) < cfg.arrive_m:
+            self.phase = Phase.ALIGN
+            return self._align()
+        if along <= -1.0 or ready:
+            v = self._brake_to(mk.print_speed_mps, mk.settle_m - cfg.flying_settle_m - along)
+        else:
+            v = max(0.05, self._brake_to(0.0, -along))
+        return [self._vel(*self._follow_line(run, pose, v))]
+
+    def _brake_to(self, speed_mps: float, distance_m: float) -> float:
+        """The speed from which the robot brakes to ``speed_mps`` within ``distance_m`` (capped)."""
+        a = self.config.approach_decel_mps2
+        v = math.sqrt(speed_mps**2 + 2 * a * max(distance_m, 0.0))
+        return min(v, self.config.nav.max_linear_mps, self._speed_cap() or math.inf)
+
+    def _speed_cap(self) -> float | None:
+        """Print speed while a text is still being printed (a faster robot would stretch it)."""
+        return self.config.marking.print_speed_mps if self.now_ns < self._printing_until_ns else None
 
     def _align(self) -> list[Output]:
         att, pose = self._attempt, self.pose
@@ -551,8 +660,7 @@ class MissionCore:
         """Stand aligned until the estimate has settled (bounded), then ask the gate once more."""
         att, cfg = self._attempt, self.config
         assert att is not None and att.settle_from_ns is not None
-        odom = self.anchor.odom_at(self.now_ns)
-        if not self.settle.settled(self.now_ns, odom):
+        if not self._settled():
             if self.now_ns - att.settle_from_ns > cfg.settle_timeout_s * NS:
                 reason = f"pose not settled in {cfg.settle_timeout_s:.0f} s: {self.settle.reason}"
                 return [self._stop_cmd(), *self._retry(reason, pose=True)]
@@ -581,7 +689,12 @@ class MissionCore:
     def _runup(self) -> list[Output]:
         att, pose, mk = self._attempt, self.pose, self.config.marking
         assert att is not None and pose is not None
-        out = [self._vel(*self._follow_line(att.run, pose, mk.print_speed_mps))]
+        speed = mk.print_speed_mps
+        if att.flying:
+            speed = self._brake_to(
+                speed, mk.settle_m - self.config.flying_settle_m - att.run.along_m((pose.x_m, pose.y_m))
+            )
+        out = [self._vel(*self._follow_line(att.run, pose, speed))]
         head = head_position(pose, mk)
         u = np.array([math.cos(pose.yaw_rad), math.sin(pose.yaw_rad)])
         vel = u * self.velocity[0]
@@ -776,6 +889,7 @@ class MissionCore:
         return self._vel(0.0, 0.0)
 
     def _print(self, symbol: str, text: str, direction_rad: float, duration_s: float) -> Output:
+        self._printing_until_ns = max(self._printing_until_ns, self.now_ns + int(duration_s * NS))
         trig = PrintTrigger(symbol=symbol, text=text, direction_rad=direction_rad, duration_s=duration_s)
         return Output("print", self._stamp(trig))
 

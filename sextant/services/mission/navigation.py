@@ -57,9 +57,20 @@ class NavConfig:
     dwa_linear_samples: int = 7
     dwa_angular_samples: int = 15
     lookahead_m: float = 1.0
+    approach_decel_mps2: float = 0.25
+    """Braking into a goal (the base brakes at 0.3 m/s^2), down to"""
+    approach_gain_per_s: float = 1.5
+    """a speed proportional to the distance left on the last stretch."""
 
     def validate(self) -> None:
-        for name in ("max_linear_mps", "max_angular_radps", "robot_radius_m", "look_m"):
+        for name in (
+            "max_linear_mps",
+            "max_angular_radps",
+            "robot_radius_m",
+            "look_m",
+            "approach_decel_mps2",
+            "approach_gain_per_s",
+        ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"{name}: must be positive")
 
@@ -253,7 +264,9 @@ class Navigator:
         self.mode = Mode.CLUTTER if now_s - self._clutter_seen_s < cfg.clutter_hold_s else Mode.OPEN
         vmax = min(cfg.max_linear_mps, max_linear_mps or cfg.max_linear_mps)
         distance = math.dist((pose.x_m, pose.y_m), goal_m)
-        vmax = min(vmax, max(0.05, 0.6 * distance))  # slow into the goal
+        # Slow into the goal: braking at approach_decel, the last stretch proportional.
+        brake = min(math.sqrt(2 * cfg.approach_decel_mps2 * distance), cfg.approach_gain_per_s * distance)
+        vmax = min(vmax, max(0.05, brake))
         if self.mode == Mode.OPEN:
             return self._open(pose, goal_m, near, vmax)
         return self._clutter(now_s, pose, velocity, goal_m, grid, dt_s, vmax)

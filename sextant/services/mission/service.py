@@ -18,6 +18,7 @@ from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
 from sextant.services.bus.shell import ServiceContext
 from sextant.services.mission.core import MissionConfig, MissionCore
+from sextant.services.mission.plan import plan, route_length_m
 from sextant.world.mission import MissionError, load_mission, write_mission
 
 log = logging.getLogger(__name__)
@@ -47,6 +48,15 @@ class MissionShell:
         except (MissionError, OSError) as exc:
             log.error("cannot load job %s: %s", job, exc)
             return self.core._alert_info("mission.job", f"cannot load job {job}: {exc}")
+        if self.config.plan_order:
+            planned = plan(points)
+            log.info(
+                "job %s: planned order, %.0f m -> %.0f m",
+                job,
+                route_length_m(points),
+                route_length_m(planned),
+            )
+            points = planned
         log.info("job %s: %d points from %s", job, len(points), source)
         self.job = job
         outputs = self.core.load(points, job)

@@ -11,6 +11,11 @@ Like the fleet's keys (``sextant certs``) it lives off the repository (``~/.loca
 command robots. Sessions expire after a fixed time and after a time without use; an account removed
 from the file, or whose role or password changed, loses its sessions at once. Passwords and session
 tokens are never logged.
+
+Sessions survive a restart of the page's service: they are kept in ``<accounts file>.sessions``
+beside the accounts file (mode 0600, written atomically), which holds only a hash of each token and of
+its account's password hash, with the session's wall-clock times, so the expiry holds across the
+restart and a stolen file opens no session.
 """
 
 from __future__ import annotations
@@ -18,6 +23,8 @@ from __future__ import annotations
 import base64
 import hashlib
 import hmac
+import json
+import logging
 import os
 import re
 import secrets
@@ -34,6 +41,10 @@ SCRYPT_N, SCRYPT_R, SCRYPT_P = 2**14, 8, 1
 """OWASP's minimum for scrypt (N=2^14, r=8, p=1): ~16 MB and a few tens of ms per login."""
 MIN_PASSWORD_CHARS = 10
 DEFAULT_ACCOUNTS = Path("~/.local/share/sextant/operators")
+SESSIONS_SUFFIX = ".sessions"
+SAVE_USE_EVERY_S = 60.0
+"""A session's last use is written to the file at most this often (the idle time is kept to this)."""
+log = logging.getLogger(__name__)
 
 
 class AccountError(ValueError):
@@ -141,8 +152,11 @@ class Session:
     user: str
     role: str
     account_hash: str
+    """A digest of the account's password hash when the session began (:func:`account_digest`)."""
     created_s: float
     last_used_s: float
+    saved_use_s: float = 0.0
+    """The last use as written to the sessions file."""
 
     @property
     def may_command(self) -> bool:
@@ -151,17 +165,25 @@ class Session:
 
 @dataclass
 class Sessions:
-    """Login sessions by token, against an accounts file re-read when it changes. ``clock`` is monotonic."""
+    """Login sessions by token, against an accounts file re-read when it changes, kept in
+    ``<path>.sessions`` when ``persist``. ``clock`` is wall-clock time (the expiry outlives a restart)."""
 
     path: Path
     lifetime_s: float = 8 * 3600.0
     idle_s: float = 1800.0
-    clock: Callable[[], float] = time.monotonic
+    clock: Callable[[], float] = time.time
+    persist: bool = True
     accounts: dict[str, Account] = field(default_factory=dict)
     _sessions: dict[str, Session] = field(default_factory=dict)
     _mtime_ns: int | None = -1
     _dummy_hash: str = field(default_factory=lambda: hash_password(secrets.token_urlsafe(16)))
-    _lock: threading.Lock = field(default_factory=threading.Lock)
+    _lock: threading.Lock = field(default_factory=threading.RLock)
+    _loaded: bool = False
+
+    @property
+    def store(self) -> Path:
+        """The sessions file, beside the accounts file."""
+        return self.path.with_name(self.path.name + SESSIONS_SUFFIX)
 
     def reload(self) -> None:
         """Re-read the accounts file if it changed. A missing or bad file leaves no account at all
@@ -177,6 +199,29 @@ class Sessions:
         accounts = read_accounts(self.path)
         with self._lock:
             self.accounts = accounts
+            if self.persist and not self._loaded:
+                self._loaded = True
+                self._sessions = {**load_sessions(self.store), **self._sessions}
+                self._drop_invalid()
+
+    def _drop_invalid(self) -> None:
+        dead = [key for key, s in self._sessions.items() if not self.valid(s)]
+        for key in dead:
+            del self._sessions[key]
+        if dead:
+            self.save()
+
+    def save(self) -> None:
+        """Write the sessions file (atomically, mode 0600); a failure is logged, not raised."""
+        if not self.persist:
+            return
+        with self._lock:
+            for s in self._sessions.values():
+                s.saved_use_s = s.last_used_s
+            try:
+                save_sessions(self.store, self._sessions)
+            except OSError as exc:
+                log.error("%s: cannot write the sessions file: %s", self.store, exc)
 
     def _now(self) -> float:
         return self.clock()
@@ -189,9 +234,10 @@ class Sessions:
             return None
         now = self._now()
         token = secrets.token_urlsafe(32)
-        session = Session(account.name, account.role, account.hash, now, now)
+        session = Session(account.name, account.role, account_digest(account.hash), now, now)
         with self._lock:
             self._sessions[_key(token)] = session
+            self.save()
         return token, session
 
     def get(self, token: str | None) -> Session | None:
@@ -205,8 +251,11 @@ class Sessions:
                 return None
             if not self.valid(session):
                 del self._sessions[key]
+                self.save()
                 return None
             session.last_used_s = self._now()
+            if session.last_used_s - session.saved_use_s >= SAVE_USE_EVERY_S:
+                self.save()
             return session
 
     def valid(self, session: Session) -> bool:
@@ -214,7 +263,7 @@ class Sessions:
         account = self.accounts.get(session.user)
         return (
             account is not None
-            and account.hash == session.account_hash
+            and hmac.compare_digest(account_digest(account.hash), session.account_hash)
             and account.role == session.role
             and now - session.created_s < self.lifetime_s
             and now - session.last_used_s < self.idle_s
@@ -223,11 +272,59 @@ class Sessions:
     def logout(self, token: str | None) -> None:
         if token:
             with self._lock:
-                self._sessions.pop(_key(token), None)
+                if self._sessions.pop(_key(token), None) is not None:
+                    self.save()
 
 
 def _key(token: str) -> str:
     return hashlib.sha256(token.encode()).hexdigest()
+
+
+def account_digest(password_hash: str) -> str:
+    """What a session keeps of its account's password hash: enough to notice a change, no more."""
+    return hashlib.sha256(b"sextant-session:" + password_hash.encode()).hexdigest()
+
+
+def save_sessions(path: Path, sessions: dict[str, Session]) -> None:
+    rows = [
+        {"key": key, "user": s.user, "role": s.role, "account": s.account_hash,
+         "created_s": s.created_s, "last_used_s": s.last_used_s}
+        for key, s in sessions.items()
+    ]  # fmt: skip
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{threading.get_ident()}.tmp")
+    fd = os.open(tmp, os.O_CREAT | os.O_WRONLY | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        json.dump({"sessions": rows}, f)
+    os.replace(tmp, path)
+
+
+def load_sessions(path: Path) -> dict[str, Session]:
+    """The sessions of the file (none if it is missing); a bad or readable-by-others file is logged,
+    naming the file and what is wrong, and gives no session (fail closed)."""
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        return {}
+    except OSError as exc:
+        log.error("%s: cannot read the sessions file: %s", path, exc)
+        return {}
+    if mode & 0o077:
+        log.error("%s: the sessions file is open to others (mode %o): ignored", path, mode & 0o777)
+        return {}
+    out: dict[str, Session] = {}
+    try:
+        rows = json.loads(path.read_text())["sessions"]
+        for i, row in enumerate(rows):
+            key, user, role, digest = (str(row[k]) for k in ("key", "user", "role", "account"))
+            created, used = float(row["created_s"]), float(row["last_used_s"])
+            if not re.fullmatch(r"[0-9a-f]{64}", key) or role not in ROLES:
+                raise ValueError(f"session {i}: bad key or role {role!r}")
+            out[key] = Session(user, role, digest, created, used, used)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        log.error("%s: bad sessions file, no session kept: %s", path, exc)
+        return {}
+    return out
 
 
 @dataclass

@@ -6,7 +6,9 @@ HTTPS with ``tls_cert``/``tls_key``, e.g. the base's certificate from ``sextant 
 required off loopback; with ``tls_client_ca`` also only to browsers holding a certificate of the
 fleet CA, e.g. ``sextant certs robot <operator>``). Everything but the login form needs a session:
 operators log in with an account of the accounts file (``[ui] accounts``, made by
-``sextant operators add``; see :mod:`sextant.services.ui.accounts`). The page is live over a
+``sextant operators add``; see :mod:`sextant.services.ui.accounts`); sessions outlive a restart of the
+service (``<accounts>.sessions``, token hashes only), and with client certificates a browser's
+certificate is tied to the account of its name (:mod:`sextant.services.ui.web`). The page is live over a
 websocket (``/ws``) that pushes each part of the view when it changes. Only an ``operator`` may
 command, and only through this service, which runs as the base: commands go to
 ``sx/<robot>/mission_cmd`` (``MissionCommand``), the initial pose to ``sx/<robot>/initial_pose``, and
@@ -441,6 +443,7 @@ def run(ctx: ServiceContext) -> None:
     log.info("operator page at %s://%s:%d/ (%d account(s))", scheme, config.host, server.server_address[1],
              len(ui.sessions.accounts))  # fmt: skip
     ctx.stop.wait()
+    ui.sessions.save()  # the last uses: sessions go on after a restart
     with ui.cond:
         ui.cond.notify_all()
     server.shutdown()

@@ -5,6 +5,10 @@ Sessions ride in an ``HttpOnly; SameSite=Strict`` cookie (``Secure`` under TLS).
 must be JSON (a cross-site form cannot send that without the page's consent); every request that changes
 something (commands, login, logout) must, when the browser names an ``Origin``, come from the page's own
 origin; the page may not be framed.
+
+With client certificates on (``[ui] tls_client_ca``), a browser's certificate is tied to the account of
+its name (the certificate's common name, as ``sextant certs robot <operator>`` makes it): it logs in
+as that account only, and a session is honoured only over a connection holding that certificate.
 """
 
 from __future__ import annotations
@@ -45,6 +49,8 @@ class HttpError(Exception):
 
 
 def handler_for(ui: Ui, stop: threading.Event, tls: bool) -> type[BaseHTTPRequestHandler]:
+    client_certs = tls and bool(ui.config.tls_client_ca)
+
     class Handler(BaseHTTPRequestHandler):
         protocol_version = "HTTP/1.1"  # browsers accept a websocket upgrade only from HTTP/1.1
         timeout = SILENT_CLIENT_S
@@ -66,7 +72,22 @@ def handler_for(ui: Ui, stop: threading.Event, tls: bool) -> type[BaseHTTPReques
             session = ui.session(self._token())
             if session is None:
                 raise HttpError(401, "login required")
+            name = self._cert_name()
+            if name is not None and name != session.user:
+                raise HttpError(
+                    401,
+                    f"this browser's certificate belongs to {name!r}, not to the session's {session.user!r}",
+                )
             return session
+
+        def _cert_name(self) -> str | None:
+            """The common name of the browser's certificate when client certificates are on, else None
+            (the handshake is done: the request has been read)."""
+            if not client_certs:
+                return None
+            cert = self.connection.getpeercert() or {}  # type: ignore[attr-defined]
+            names = [v for rdn in cert.get("subject", ()) for k, v in rdn if k == "commonName"]
+            return names[0] if names else ""
 
         def _same_origin(self) -> None:
             origin = self.headers.get("Origin")
@@ -172,6 +193,11 @@ def handler_for(ui: Ui, stop: threading.Event, tls: bool) -> type[BaseHTTPReques
                 raise HttpError(429, f"too many failed logins: try again in {wait_s:.0f} s")
             form = parse_qs(raw.decode("utf-8", "replace"))
             user, password = form.get("user", [""])[0], form.get("password", [""])[0]
+            name = self._cert_name()
+            if name is not None and name != user:
+                raise HttpError(
+                    403, f"this browser's certificate belongs to {name!r}: log in as that account"
+                )
             found = ui.login(user, password)
             if found is None:
                 ui.throttle.failed(client)
