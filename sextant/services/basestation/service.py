@@ -119,12 +119,24 @@ class Basestation:
         bus.subscribe(f"{st.PREFIX}/*/fault/*", self.on_fault, Alert, st.ACK.qos)
         liveliness = bus.session.liveliness()
         self._alive_sub = liveliness.declare_subscriber(f"{st.ALIVE}/**", self._on_alive, history=True)
-        threading.Thread(target=self._probe_loop, name="probes", daemon=True).start()
-        threading.Thread(target=self._records_loop, name="records", daemon=True).start()
-        threading.Thread(target=self._presence_loop, name="presence", daemon=True).start()
+        self._threads = [
+            threading.Thread(target=loop, name=name, daemon=True)
+            for loop, name in (
+                (self._probe_loop, "probes"),
+                (self._records_loop, "records"),
+                (self._presence_loop, "presence"),
+            )
+        ]
+        for thread in self._threads:
+            thread.start()
 
     def close(self) -> None:
+        """Stop the loops before the inbox closes under them."""
+        self.ctx.stop.set()
         self._alive_sub.undeclare()
+        self._probe_now.set()
+        for thread in self._threads:
+            thread.join(timeout=5.0)
         self.inbox.close()
 
     # -- presence and clocks -----------------------------------------------------------------------
