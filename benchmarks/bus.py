@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sextant.paths import git_commit
 from sextant.schemas import Alert, LaserScan, ServiceHealth
 from sextant.services.bus import streams as st
 from sextant.services.bus.outbox import Outbox, OutboxSender
@@ -206,9 +207,7 @@ def main() -> int:
             "machine": platform.platform(),
             "python": platform.python_version(),
             "wall_clock_s": time.time() - t0,
-            "git_commit": subprocess.run(
-                ["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT
-            ).stdout.strip(),
+            "git_commit": git_commit(),
         }
         args.json.write_text(json.dumps({"bus": rows, "outbox": outbox, "conditions": conditions}, indent=2))
     return 0

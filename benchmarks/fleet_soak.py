@@ -28,6 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
+from sextant.paths import git_commit
 from tests.conftest import Processes
 from tests.fleet.deployed import Deployed, stored
 from tests.fleet.netns import Fabric, available
@@ -56,18 +57,6 @@ class RobotLog:
     def appended(self) -> int:
         with self.lock:
             return self.last
-
-
-def _commit(root: Path) -> str:
-    """The checked-out commit, read from .git without running git."""
-    head = root / ".git" / "HEAD"
-    try:
-        ref = head.read_text().strip()
-        if ref.startswith("ref: "):
-            return (root / ".git" / ref[5:]).read_text().strip()
-        return ref
-    except OSError:
-        return "unknown"
 
 
 def soak(args: argparse.Namespace) -> dict:
@@ -154,7 +143,7 @@ def soak(args: argparse.Namespace) -> dict:
             "link": "veth, TLS between routers",
             "fallback_radio": f"veth tbf {FALLBACK_RATE_BIT_S} bit/s, mote bridge" if args.fallback else None,
             "target_recovery_s": TARGET_RECOVERY_S,
-            "commit": _commit(Path(__file__).resolve().parent.parent),
+            "commit": git_commit(),
             "wall_clock_s": time.monotonic() - started,
             "load_average_at_end": os.getloadavg(),
             "cpus": os.cpu_count(),

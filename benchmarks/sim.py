@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 import tempfile
 import time
@@ -17,6 +16,7 @@ from pathlib import Path
 from sextant.drivers.sim.robot import SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
+from sextant.paths import git_commit
 from sextant.schemas import PrintTrigger, VelocityCommand
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -61,8 +61,7 @@ def main() -> int:
         print(f"{name:32} {r['sim_s']:7.0f} {r['wall_s']:7.2f} {r['real_time_factor']:12.1f}")
     print("laser ray casts per second: python benchmarks/sim_laser.py")
     if args.json:
-        commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, cwd=ROOT).stdout
-        conditions = {"seed": args.seed, "git_commit": commit.strip(), "python": sys.version.split()[0]}
+        conditions = {"seed": args.seed, "git_commit": git_commit(), "python": sys.version.split()[0]}
         args.json.write_text(json.dumps({"rows": rows, "conditions": conditions}, indent=2))
     return 0
 

@@ -23,7 +23,6 @@ import itertools
 import json
 import logging
 import math
-import subprocess
 import tempfile
 import time
 from collections.abc import Callable
@@ -38,6 +37,7 @@ from sextant.drivers.sim.robot import NS, SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
 from sextant.eval import plots
+from sextant.paths import git_commit
 from sextant.schemas import (
     GroundTruthPose,
     InitialPose,
@@ -509,12 +509,6 @@ def _make_venue(directory: Path, seed: int) -> Path:
 def _conditions(
     args: argparse.Namespace, seeds: list[int], n: int, pose_label: str, wall_s: float
 ) -> dict[str, object]:
-    try:
-        commit = subprocess.run(
-            ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False
-        ).stdout.strip()
-    except OSError:
-        commit = ""
     return {
         "pose_source": pose_label,
         "estimator": dataclasses.asdict(EstimatorConfig()) if args.pose == "estimator" else None,
@@ -526,7 +520,7 @@ def _conditions(
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
         "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
         "mission": dataclasses.asdict(MissionConfig()),
-        "git_commit": commit,
+        "git_commit": git_commit(),
         "wall_clock_s": wall_s,
         "machine": "shared, loaded (2 cores, several jobs): wall clock is not a benchmark",
     }

@@ -33,7 +33,6 @@ import argparse
 import json
 import logging
 import math
-import subprocess
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -46,6 +45,7 @@ from sextant.drivers.sim.inertial import FibreOpticGyro, FogConfig
 from sextant.drivers.sim.kinematics import Ackermann, AckermannConfig, Bump, SlipZone, Terrain
 from sextant.drivers.sim.laser import LaserConfig, Lms291
 from sextant.drivers.sim.venues.campus import make_campus
+from sextant.paths import git_commit
 from sextant.schemas import LaserScan, PoseEstimate, VelocityCommand
 from sextant.services.estimator.outdoor import (
     OutdoorConfig,
@@ -472,10 +472,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _conditions(seeds: list[int], config: OutdoorConfig, wall_s: float) -> dict[str, Any]:
-    commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=False).stdout
     return {
         "seeds": seeds,
-        "git_commit": commit.strip(),
+        "git_commit": git_commit(),
         "wall_clock_s": wall_s,
         "perfect_map": False,
         "drive": asdict(AckermannConfig()),

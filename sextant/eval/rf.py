@@ -41,6 +41,7 @@ from google.protobuf.message import Message
 
 from sextant.drivers.sim.venues.building import FLOORS, BuildingConfig, make_building
 from sextant.drivers.sim.wifi import FloorSlab, Transmitter, WifiConfig, WifiScanner, make_phone
+from sextant.paths import git_commit
 from sextant.schemas import Detection, Header, PoseEstimate, PoseStatus
 from sextant.services.basestation.fusion import FleetFusion, FusionConfig
 from sextant.services.bus import streams as st
@@ -711,27 +712,6 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=int, default=3, help="seeds per scenario, from --first-seed")
     p.add_argument("--first-seed", type=int, default=1000, help="reported figures use seeds >= 1000")
     p.add_argument("--json", required=True, type=Path, help="metrics output; PNGs are written beside it")
-
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-
-
-def git_commit(root: Path = REPO_ROOT) -> str:
-    """The checked-out commit, read from ``.git`` itself: no git process (it may take the index lock)."""
-    git = root / ".git"
-    try:
-        head = (git / "HEAD").read_text().strip()
-        if not head.startswith("ref: "):
-            return head
-        ref = head[5:]
-        if (git / ref).exists():
-            return (git / ref).read_text().strip()
-        for line in (git / "packed-refs").read_text().splitlines():
-            if line.endswith(" " + ref):
-                return line.split()[0]
-    except OSError:
-        pass
-    return "unknown"
 
 
 def conditions(seeds: list[int], wall_s: float, **configs: Any) -> dict[str, Any]:
