@@ -1,24 +1,32 @@
 """Hall estimator benchmark: per-scan update latency, sustained scans per second, memory over a long run.
 
     python benchmarks/estimator.py [--scans 3000] [--seed 0] [--json OUT]
+    python benchmarks/estimator.py --hours 4.5 --scan-rate-hz 20 --window-min 30 --json OUT
+    python benchmarks/estimator.py --global-init 1000,1001,1002 --poses 10 [--turn] --json OUT
 
 The simulated robot (full default hall, 361-beam LMS 291 scans, full given map) drives an S-curve
 through the hall; only the estimator's ``handle`` calls are timed (the simulator runs between them).
 Latency per scan is the time of the call that processed it (feature extraction, factors, smoother
 update, marginal covariance, pose output); ``cpu_ms`` is the CPU time of the same calls, which a
 loaded machine inflates less (the 1-minute load average is recorded beside them). Memory is the
-process RSS sampled along the run; a 4.5 h mission is 162 000 scans at 10 Hz (``--scans 162000``).
+process RSS sampled along the run; a 4.5 h mission is 162 000 scans at 10 Hz (``--scans 162000``)
+or 324 000 at 20 Hz (``--hours 4.5 --scan-rate-hz 20``), replayed as fast as the machine allows.
+``--window-min`` reports every so many simulated minutes: RSS, per-scan CPU and latency p50/p99, and
+the position error of the published pose against the simulator's truth (the benchmark is the
+evaluator; the estimator never sees the truth), printed as it goes and written to the JSON each time.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import os
 import platform
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +36,10 @@ from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
 from sextant.schemas import Header, InitialPose, VelocityCommand
 from sextant.services.estimator.core import EstimatorCore
+from sextant.services.estimator.globalinit import GlobalInitConfig, GlobalSearch, Rays, movable_walls
+from sextant.services.estimator.laser import Mount, OdomTrack, scan_beams
 from sextant.services.estimator.mapmodel import MapModel
+from sextant.world.geometry import wrap_angle
 from sextant.world.map import read_dxf
 
 NS = 1_000_000_000
@@ -39,42 +50,110 @@ def rss_mb() -> float:
         return int(f.read().split()[1]) * 4096 / 1e6
 
 
-def run(scans: int, seed: int) -> dict:
+def _window(scans: int, sim_s: float, lat: np.ndarray, cpu: np.ndarray, err: np.ndarray) -> dict:
+    """One report window: what the scans in it cost and how far the published pose was off."""
+    lat_ms, cpu_ms, err_mm = np.array(lat) * 1000, np.array(cpu) * 1000, np.array(err) * 1000
+    return {
+        "scans": scans,
+        "sim_hours": sim_s / 3600,
+        "rss_mb": rss_mb(),
+        "cpu_ms_p50": float(np.percentile(cpu_ms, 50)),
+        "cpu_ms_p99": float(np.percentile(cpu_ms, 99)),
+        "latency_ms_p50": float(np.percentile(lat_ms, 50)),
+        "latency_ms_p99": float(np.percentile(lat_ms, 99)),
+        "error_mm_mean": float(err_mm.mean()) if len(err_mm) else float("nan"),
+        "error_mm_max": float(err_mm.max()) if len(err_mm) else float("nan"),
+        "load_average_1min": os.getloadavg()[0],
+        "wall_s": time.monotonic(),
+    }
+
+
+def _ring(buf: np.ndarray, start: int, end: int) -> np.ndarray:
+    """Entries start..end of a ring buffer (the newest ``buf.size`` at most)."""
+    idx = np.arange(max(start, end - buf.size), end) % buf.size
+    return buf[idx]
+
+
+def _print_window(w: dict) -> None:
+    print(
+        f"{w['sim_hours']:6.2f} h {w['scans']:>8} scans  RSS {w['rss_mb']:7.1f} MB"
+        f"  cpu p50 {w['cpu_ms_p50']:6.2f} p99 {w['cpu_ms_p99']:6.2f} ms"
+        f"  lat p50 {w['latency_ms_p50']:6.2f} p99 {w['latency_ms_p99']:6.2f} ms"
+        f"  err mean {w['error_mm_mean']:7.1f} max {w['error_mm_max']:7.1f} mm"
+        f"  load {w['load_average_1min']:.1f}",
+        flush=True,
+    )
+
+
+def run(
+    scans: int,
+    seed: int,
+    scan_rate_hz: float = 10.0,
+    window_s: float = 0.0,
+    on_window: Callable[[list[dict]], None] | None = None,
+) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         venue = Path(tmp)
         write_venue(venue, make_hall(seed=seed))
         model = MapModel.from_world(read_dxf(venue / "map.dxf"))
         start = [200.0, 50.0, 0.0]
-        robot = SimRobot(SimConfig(venue=venue, seed=seed, start=start), "r1", 0)
+        config = SimConfig(venue=venue, seed=seed, start=start, scan_rate_hz=scan_rate_hz)
+        robot = SimRobot(config, "r1", 0)
     core = EstimatorCore("r1", model)
     init = InitialPose(header=Header(stamp_ns=0), x_m=start[0], y_m=start[1], yaw_rad=start[2])
     init.covariance.extend(np.diag([0.01, 0.01, 0.001]).ravel().tolist())
     core.handle("sx/r1/initial_pose", init)
-    latency, cpu, memory, busy_s, i = [], [], [], 0.0, 0
+    # Filled in place (every page touched now), so the benchmark's own records do not grow the RSS.
+    latency, cpu, n = np.full(scans + 64, np.nan), np.full(scans + 64, np.nan), 0
+    memory: list[tuple[int, float]] = []
+    busy_s, i = 0.0, 0
+    windows: list[dict] = []
+    # window buffers are slices of preallocated arrays too (lists of floats would grow the RSS)
+    err, n_err, w_scan, w_err, w_next = np.full(scans + 64, np.nan), 0, 0, 0, window_s
+    poses: dict[int, tuple[float, float]] = {}
     while core.scans_processed < scans:
         # Loops of ~60 m: out along x and back, so the robot stays inside the hall for any length.
         turn = 0.2 if (i // 600) % 2 else -0.2
         robot.command(VelocityCommand(linear_mps=0.5, angular_radps=turn * math.sin(i / 30.0)))
         i += 1
         for stream, msg in robot.advance(robot.stamp_ns + NS // 10):
+            if stream == "truth" and window_s:
+                est = poses.pop(msg.header.stamp_ns, None)  # the pose published for this instant
+                if est is not None:
+                    err[n_err % err.size] = math.hypot(est[0] - msg.x_m, est[1] - msg.y_m)
+                    n_err += 1
+                continue
             if stream not in ("odom", "scan"):
                 continue
             before = core.scans_processed
             t0, c0 = time.perf_counter(), time.thread_time()
-            core.handle(f"sx/r1/{stream}", msg)
+            outputs = core.handle(f"sx/r1/{stream}", msg)
             dt = time.perf_counter() - t0
             busy_s += dt
+            for out in outputs:
+                poses = {out.msg.header.stamp_ns: (out.msg.x_m, out.msg.y_m)}
             if core.scans_processed > before:
-                latency.append(dt)
-                cpu.append(time.thread_time() - c0)
+                latency[n], cpu[n] = dt, time.thread_time() - c0
+                n += 1
                 if core.scans_processed % 250 == 0:
                     memory.append((core.scans_processed, rss_mb()))
-    lat_ms = np.array(latency) * 1000
-    cpu_ms = np.array(cpu) * 1000
+        sim_s = robot.stamp_ns / NS
+        if window_s and sim_s >= w_next and n > w_scan:
+            window = _window(n, sim_s, latency[w_scan:n], cpu[w_scan:n], _ring(err, w_err, n_err))
+            windows.append(window)
+            w_scan, w_err, w_next = n, n_err, w_next + window_s
+            if on_window:
+                on_window(windows)
+    if window_s and n > w_scan:
+        windows.append(
+            _window(n, robot.stamp_ns / NS, latency[w_scan:n], cpu[w_scan:n], _ring(err, w_err, n_err))
+        )
+    lat_ms = latency[:n] * 1000
+    cpu_ms = cpu[:n] * 1000
     mem = np.array(memory) if memory else np.zeros((0, 2))
     slope = float(np.polyfit(mem[:, 0], mem[:, 1], 1)[0] * 1000) if len(mem) > 3 else float("nan")
     return {
-        "scans": len(latency),
+        "scans": n,
         "beams_per_scan": 361,
         "map": {
             "wall_lines": len(model.walls),
@@ -91,16 +170,120 @@ def run(scans: int, seed: int) -> dict:
             "p99": float(np.percentile(cpu_ms, 99)),
             "max": float(cpu_ms.max()),
         },
-        "scans_per_s": len(latency) / busy_s,
-        "scans_per_cpu_s": len(cpu) / max(float(cpu_ms.sum()) / 1000, 1e-9),
+        "scans_per_s": n / busy_s,
+        "scans_per_cpu_s": n / max(float(cpu_ms.sum()) / 1000, 1e-9),
         "load_average_1min": os.getloadavg()[0],
         "rss_mb": {
             "start": float(mem[0, 1]) if len(mem) else rss_mb(),
             "end": rss_mb(),
             "slope_mb_per_1000_scans": slope,
         },
+        "scan_rate_hz": scan_rate_hz,
+        "sim_hours": robot.stamp_ns / NS / 3600,
+        "windows": windows,
         "python": platform.python_version(),
         "machine": platform.machine(),
+    }
+
+
+def _views(venue: Path, pose: np.ndarray, seed: int, turn: bool) -> Rays:
+    """Scans of the simulated robot standing at ``pose`` (or turning in place from it), as rays."""
+    robot = SimRobot(SimConfig(venue=venue, seed=seed, start=list(pose)), "r1", 0)
+    odom, scans = OdomTrack(), []
+    while robot.stamp_ns < (12.0 if turn else 0.3) * NS:
+        if turn and robot.stamp_ns > 0.3 * NS:
+            robot.command(VelocityCommand(linear_mps=0.0, angular_radps=0.6))
+        for stream, msg in robot.advance(robot.stamp_ns + NS // 20):
+            if stream == "odom":
+                odom.add(msg)
+            elif stream == "scan":
+                scans.append(msg)
+    chosen = ([s for s in scans if s.header.stamp_ns < 0.1 * NS] or scans[:1])[-1:]  # before any turn
+    if turn:
+        later = [s for s in scans if s.header.stamp_ns > chosen[0].header.stamp_ns]
+        chosen += later[len(later) // 6 :: max(1, len(later) // 6)][:5]
+    beams = [scan_beams(s, Mount(), odom, True) for s in chosen]
+    return Rays.from_beams(beams, [odom.at(np.array([s.header.stamp_ns]))[0] for s in chosen])
+
+
+def global_init(seeds: list[int], poses: int, turn: bool, min_clearance_m: float) -> dict:
+    """Global initialisation from random true poses in generated halls (the truth: this evaluator only).
+
+    Poses are uniform over the hall, at least ``min_clearance_m`` from anything in the world (walls,
+    pillars, material, leaned objects); the map is the given one (CAD error, moved sliding walls).
+    """
+    rows, build_cpu = [], []
+    for seed in seeds:
+        with tempfile.TemporaryDirectory() as tmp:
+            venue = Path(tmp)
+            write_venue(venue, make_hall(seed=seed))
+            given = read_dxf(venue / "map.dxf")
+            model = MapModel.from_world(given)
+            c0 = time.process_time()
+            search = GlobalSearch(model, movable=movable_walls(given, model))
+            build_cpu.append(time.process_time() - c0)
+            segs = read_dxf(venue / "world.dxf").laser_segments()
+            rng = np.random.default_rng(seed)
+            x0, y0, x1, y1 = search.field.bounds_m
+            for k in range(poses):
+                while True:
+                    truth = np.array(
+                        [rng.uniform(x0, x1), rng.uniform(y0, y1), rng.uniform(-math.pi, math.pi)]
+                    )
+                    d = segs.p2 - segs.p1
+                    t = np.clip(((truth[:2] - segs.p1) * d).sum(1) / np.maximum((d * d).sum(1), 1e-12), 0, 1)
+                    if np.hypot(*(segs.p1 + t[:, None] * d - truth[:2]).T).min() > min_clearance_m:
+                        break
+                rays = _views(venue, truth, seed * 1000 + k, turn)
+                result = search.search(rays)
+                errs = [
+                    (
+                        math.dist((h.x_m, h.y_m), truth[:2]),
+                        abs(math.degrees(wrap_angle(h.yaw_rad - truth[2]))),
+                    )
+                    for h in result.hypotheses
+                ]
+                rank = next((i for i, (m, deg) in enumerate(errs) if m < 0.2 and deg < 3.0), -1)
+                rows.append(
+                    {
+                        "seed": seed,
+                        "truth": truth.round(3).tolist(),
+                        "beams": len(rays),
+                        "hypotheses": len(result.hypotheses),
+                        "truth_rank": rank,
+                        "chosen": result.chosen is not None,
+                        "chosen_right": result.chosen is not None and rank == 0,
+                        "ambiguous": result.ambiguous,
+                        "cpu_s": result.cpu_s,
+                        "reason": result.reason,
+                    }
+                )
+                r = rows[-1]
+                verdict = (
+                    ("chosen right" if r["chosen_right"] else "chosen WRONG") if r["chosen"] else "not chosen"
+                )
+                print(
+                    f"seed {seed} pose {k}: truth rank {rank:>2} of {r['hypotheses']:>2}, {verdict}"
+                    f", {len(rays)} beams, {result.cpu_s:.2f} s CPU: {result.reason}",
+                    flush=True,
+                )
+    cpu = np.array([r["cpu_s"] for r in rows])
+    chosen = [r for r in rows if r["chosen"]]
+    return {
+        "poses": len(rows),
+        "seeds": seeds,
+        "turn_in_place": turn,
+        "min_clearance_m": min_clearance_m,
+        "truth_among_hypotheses": sum(r["truth_rank"] >= 0 for r in rows),
+        "chosen": len(chosen),
+        "chosen_right": sum(r["chosen_right"] for r in chosen),
+        "chosen_wrong": sum(not r["chosen_right"] for r in chosen),
+        "not_chosen": len(rows) - len(chosen),
+        "cpu_s": {"p50": float(np.median(cpu)), "max": float(cpu.max()), "mean": float(cpu.mean())},
+        "field_build_cpu_s": {"mean": float(np.mean(build_cpu)), "max": float(np.max(build_cpu))},
+        "load_average_1min": os.getloadavg()[0],
+        "config": dataclasses.asdict(GlobalInitConfig()),
+        "rows": rows,
     }
 
 
@@ -108,9 +291,42 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--scans", type=int, default=3000)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--hours", type=float, help="simulated hours of scans (overrides --scans)")
+    p.add_argument("--scan-rate-hz", type=float, default=10.0)
+    p.add_argument("--window-min", type=float, default=0.0, help="report every so many simulated minutes")
     p.add_argument("--json", type=Path)
+    p.add_argument(
+        "--global-init", type=str, metavar="SEEDS", help="global initialisation over seeds: 1000,1001"
+    )
+    p.add_argument("--poses", type=int, default=10, help="random true poses per seed (--global-init)")
+    p.add_argument("--turn", action="store_true", help="turn in place, 6 scans (--global-init)")
+    p.add_argument("--clearance-m", type=float, default=1.0, help="true poses this far from anything")
     args = p.parse_args()
-    out = run(args.scans, args.seed)
+    if args.global_init:
+        seeds = [int(v) for v in args.global_init.split(",")]
+        out = global_init(seeds, args.poses, args.turn, args.clearance_m)
+        print(
+            f"{out['poses']} poses: truth among hypotheses {out['truth_among_hypotheses']}, chosen "
+            f"{out['chosen']} (right {out['chosen_right']}, wrong {out['chosen_wrong']}), not chosen "
+            f"{out['not_chosen']}; CPU p50 {out['cpu_s']['p50']:.2f} s max {out['cpu_s']['max']:.2f} s; "
+            f"fields {out['field_build_cpu_s']['mean']:.2f} s; load {out['load_average_1min']:.1f}"
+        )
+        if args.json:
+            args.json.write_text(json.dumps(out, indent=2))
+        return
+    if args.scan_rate_hz <= 0 or args.window_min < 0 or (args.hours is not None and args.hours <= 0):
+        p.error("--scan-rate-hz and --hours must be positive, --window-min not negative")
+    scans = round(args.hours * 3600 * args.scan_rate_hz) if args.hours else args.scans
+    wall0 = time.monotonic()
+
+    def on_window(windows: list[dict]) -> None:
+        _print_window(windows[-1])
+        if args.json:
+            partial = {"partial": True, "scans_target": scans, "windows": windows}
+            args.json.write_text(json.dumps(partial, indent=2))
+
+    out = run(scans, args.seed, args.scan_rate_hz, args.window_min * 60, on_window)
+    out["wall_s"] = time.monotonic() - wall0
     lat = out["latency_ms"]
     mem = out["rss_mb"]
     cpu = out["cpu_ms"]

@@ -55,18 +55,50 @@ class PoseEstimate(_message.Message):
     def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., yaw_rad: _Optional[float] = ..., covariance: _Optional[_Iterable[float]] = ..., status: _Optional[_Union[PoseStatus, str]] = ..., z_m: _Optional[float] = ..., floor: _Optional[int] = ...) -> None: ...
 
 class InitialPose(_message.Message):
-    __slots__ = ("header", "x_m", "y_m", "yaw_rad", "covariance")
+    __slots__ = ("header", "x_m", "y_m", "yaw_rad", "covariance", "global_search", "region_m")
     HEADER_FIELD_NUMBER: _ClassVar[int]
     X_M_FIELD_NUMBER: _ClassVar[int]
     Y_M_FIELD_NUMBER: _ClassVar[int]
     YAW_RAD_FIELD_NUMBER: _ClassVar[int]
     COVARIANCE_FIELD_NUMBER: _ClassVar[int]
+    GLOBAL_SEARCH_FIELD_NUMBER: _ClassVar[int]
+    REGION_M_FIELD_NUMBER: _ClassVar[int]
     header: _header_pb2.Header
     x_m: float
     y_m: float
     yaw_rad: float
     covariance: _containers.RepeatedScalarFieldContainer[float]
-    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., yaw_rad: _Optional[float] = ..., covariance: _Optional[_Iterable[float]] = ...) -> None: ...
+    global_search: bool
+    region_m: _containers.RepeatedScalarFieldContainer[float]
+    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., yaw_rad: _Optional[float] = ..., covariance: _Optional[_Iterable[float]] = ..., global_search: _Optional[bool] = ..., region_m: _Optional[_Iterable[float]] = ...) -> None: ...
+
+class PoseHypothesis(_message.Message):
+    __slots__ = ("x_m", "y_m", "yaw_rad", "score")
+    X_M_FIELD_NUMBER: _ClassVar[int]
+    Y_M_FIELD_NUMBER: _ClassVar[int]
+    YAW_RAD_FIELD_NUMBER: _ClassVar[int]
+    SCORE_FIELD_NUMBER: _ClassVar[int]
+    x_m: float
+    y_m: float
+    yaw_rad: float
+    score: float
+    def __init__(self, x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., yaw_rad: _Optional[float] = ..., score: _Optional[float] = ...) -> None: ...
+
+class GlobalInitResult(_message.Message):
+    __slots__ = ("header", "hypotheses", "chosen", "ambiguous", "reason", "cpu_s")
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    HYPOTHESES_FIELD_NUMBER: _ClassVar[int]
+    CHOSEN_FIELD_NUMBER: _ClassVar[int]
+    AMBIGUOUS_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    CPU_S_FIELD_NUMBER: _ClassVar[int]
+    header: _header_pb2.Header
+    hypotheses: _containers.RepeatedCompositeFieldContainer[PoseHypothesis]
+    chosen: int
+    ambiguous: bool
+    reason: str
+    cpu_s: float
+    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., hypotheses: _Optional[_Iterable[_Union[PoseHypothesis, _Mapping]]] = ..., chosen: _Optional[int] = ..., ambiguous: _Optional[bool] = ..., reason: _Optional[str] = ..., cpu_s: _Optional[float] = ...) -> None: ...
 
 class GroundTruthPose(_message.Message):
     __slots__ = ("header", "x_m", "y_m", "z_m", "yaw_rad", "linear_mps", "angular_radps")

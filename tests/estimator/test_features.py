@@ -86,10 +86,10 @@ def test_pillar_icp_recovers_a_known_offset():
     assert m.points >= 5
 
 
-def test_far_pillars_give_bearings_only():
+def test_far_pillars_give_bearings_only_without_far_ranges():
     world = [pillar(45.0, 1.0, "rounded")]
     pose = Pose2(0.0, 0.0, 0.0)
-    ms = measure(extractor(world), world, pose)
+    ms = measure(extractor(world, far_pillar_ranges=False), world, pose)
     assert len(ms) == 1 and isinstance(ms[0], BearingMeasurement)
     assert abs(ms[0].error(vec(pose))[0][0]) < 3 * ms[0].sigma_rad
     near = measure(extractor(world), world, Pose2(38.0, 0.0, 0.0))
@@ -124,14 +124,15 @@ def test_leaned_tube_points_in_front_of_the_pillar_are_cut_off_by_the_icp_gate()
 def test_a_far_pillar_with_a_hidden_edge_gives_no_bearing():
     p = pillar(45.0, 1.0, "rounded")
     pose = Pose2(0.0, 0.0, 0.0)
-    (seen,) = measure(extractor([p], bearing_edge_check=True), [p], pose, **EXACT)
+    bearings = {"bearing_edge_check": True, "far_pillar_ranges": False}
+    (seen,) = measure(extractor([p], **bearings), [p], pose, **EXACT)
     assert isinstance(seen, BearingMeasurement)
     # A screen at 30 m hides the pillar's lower edge (the silhouette spans ~0.014-0.030 rad): the mean
     # angle of what is left would be biased, so the pillar gives no bearing at all.
     screen = wall(30.0, -1.0, 30.0, 0.5)
-    ms = measure(extractor([p], bearing_edge_check=True), [p, screen], pose, **EXACT)
+    ms = measure(extractor([p], **bearings), [p, screen], pose, **EXACT)
     assert not [m for m in ms if isinstance(m, BearingMeasurement)]
-    ms = measure(extractor([p]), [p, screen], pose, **EXACT)  # off (the default): the biased bearing
+    ms = measure(extractor([p], far_pillar_ranges=False), [p, screen], pose, **EXACT)  # check off
     assert [m for m in ms if isinstance(m, BearingMeasurement)]
 
 
@@ -140,7 +141,8 @@ def test_a_far_bearing_is_as_precise_as_the_beam_grid_allows():
     errors, sigmas = [], []
     for k in range(40):
         pose = Pose2(0.0, 0.02 * k, 0.0011 * k)  # the beam grid falls differently on the silhouette
-        ms = [m for m in measure(extractor([p]), [p], pose, seed=k) if isinstance(m, BearingMeasurement)]
+        ex = extractor([p], far_pillar_ranges=False)
+        ms = [m for m in measure(ex, [p], pose, seed=k) if isinstance(m, BearingMeasurement)]
         if ms:
             errors.append(ms[0].error(vec(pose))[0][0])
             sigmas.append(ms[0].sigma_rad)
@@ -148,3 +150,28 @@ def test_a_far_bearing_is_as_precise_as_the_beam_grid_allows():
     spacing = math.radians(0.5)
     assert float(np.std(errors)) < 0.5 * spacing  # a beam spacing, uniformly: spacing / sqrt(12)
     assert float(np.std(errors)) < 1.2 * float(np.mean(sigmas))  # the stated sigma covers it
+
+
+def test_a_far_pillar_gives_its_range_to_a_centimetre_and_its_bearing():
+    p = pillar(30.0, 14.0, "rounded")  # 33 m ahead-left: too few points for ICP
+    radial, stated, stated_across = [], [], []
+    for k in range(30):
+        pose = Pose2(0.05 * k, 0.02 * k, 0.0011 * k)  # the beam grid falls differently on the silhouette
+        ms = measure(extractor([p]), [p], pose, seed=k)
+        assert len(ms) == 1 and isinstance(ms[0], PointMeasurement) and ms[0].kind == "pillar_rb"
+        m = ms[0]
+        assert m.points < FeatureConfig().min_icp_points
+        e, _ = m.error(vec(pose))
+        u = (m.z - m.mount_m) / np.linalg.norm(m.z - m.mount_m)
+        t = np.array([-u[1], u[0]])
+        radial.append(float(e @ u))
+        stated.append(math.sqrt(float(u @ m.cov @ u)))
+        stated_across.append(math.sqrt(float(t @ m.cov @ t)))
+    # The range to a centimetre or two (beam noise, quantisation, the device's bias of this seed's
+    # LMS); across the line of sight only as well as the bearing (a beam spacing at 33 m is 0.29 m).
+    rms = float(np.sqrt(np.mean(np.square(radial))))
+    assert rms < 0.025
+    assert rms < 1.5 * float(np.mean(stated))
+    assert float(np.mean(stated_across)) > 3 * float(np.mean(stated))
+    (bearing,) = measure(extractor([p], far_pillar_ranges=False), [p], Pose2(0.0, 0.0, 0.0))
+    assert isinstance(bearing, BearingMeasurement)

@@ -71,9 +71,10 @@ def test_converges_from_a_wrong_initial_pose_and_stays_within_tolerance(hall):
     rows, status = run(hall, core, 25.0)
     assert rows[0, 1] > 0.1  # it started wrong (0.3 m, 5 deg off)
     settled = rows[rows[:, 0] > 5.0]
-    assert np.mean(settled[:, 1]) < 0.025, np.mean(settled[:, 1])
-    assert np.max(settled[:, 1]) < 0.06
-    assert np.degrees(np.abs(settled[:, 2])).max() < 1.0
+    # Measured 8.4 mm mean, 16.5 mm max, 0.38 deg (honest odometry noise, far-pillar ranges).
+    assert np.mean(settled[:, 1]) < 0.015, np.mean(settled[:, 1])
+    assert np.max(settled[:, 1]) < 0.035
+    assert np.degrees(np.abs(settled[:, 2])).max() < 0.75
     assert status[-1] == PoseStatus.POSE_STATUS_LOCALISED
 
 
@@ -96,5 +97,5 @@ def test_the_seeds_ekf_baseline_runs_on_the_same_data(hall):
     assert not core.config.range_bias and not core.config.cad_shift_variables
     rows, status = run(hall, core, 12.0)
     settled = rows[rows[:, 0] > 5.0]
-    assert np.mean(settled[:, 1]) < 0.06, np.mean(settled[:, 1])
+    assert np.mean(settled[:, 1]) < 0.03, np.mean(settled[:, 1])  # measured 14.5 mm
     assert status[-1] != PoseStatus.POSE_STATUS_LOST

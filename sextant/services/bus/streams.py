@@ -84,6 +84,7 @@ STREAMS: dict[str, Stream] = {
         Stream("camera_exposure", s.control_pb2.CameraExposure, CONTROL),  # docking: marker-metered
         Stream("print", s.PrintTrigger, Qos(priority="REAL_TIME", drop=False, express=True, queue=16)),
         Stream("initial_pose", s.InitialPose, COMMAND),
+        Stream("global_init", s.estimation_pb2.GlobalInitResult, STATUS),  # estimator: where could it be
         Stream("mission_cmd", s.MissionCommand, COMMAND),
         Stream("health", s.ServiceHealth, STATUS),
         # base: object-probability heat maps, every artifact in turn at a bounded rate (not latched:

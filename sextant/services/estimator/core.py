@@ -3,7 +3,9 @@
 The graph, one pose per scan, is built in named steps as in gtsam's examples:
 
 1. ``_start``: a prior on the first pose from the initial-pose request (the operator's click);
-2. ``_odometry``: a between-factor from the wheel odometry since the previous scan;
+2. ``_odometry``: a between-factor from the wheel odometry since the previous scan, as uncertain as
+   a differential drive's wheels make it (``factors.odometry_cov``: slip growing with the square
+   root of each wheel's travel, calibration errors), heading above all;
 3. ``_measurements``: a factor per wall, pillar, bearing and stick measurement of the scan (robust
    Huber kernels), each first put to a chi-square test against the predicted pose. Besides the pose,
    each factor is on the laser's range bias ``C(0)`` (walls, pillars, sticks) and on the CAD shift
@@ -41,6 +43,7 @@ from sextant.services.estimator.features import (
     FeatureExtractor,
     Measurement,
 )
+from sextant.services.estimator.globalinit import GlobalRequest, GlobalSearch, failed_result, wants_global
 from sextant.services.estimator.laser import Mount, OdomTrack, relative_poses, scan_beams
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.world.geometry import wrap_angle
@@ -57,12 +60,19 @@ class EstimatorConfig:
 
     map_path: str = ""
     lag_s: float = 2.0
-    odom_sigma_per_m: float = 0.003
-    """Translation error per metre driven: a calibrated Pioneer's wheel scale (UMBmark) and slip."""
-    odom_sigma_per_rad: float = 0.01
-    odom_sigma_floor_m: float = 0.001
-    odom_yaw_sigma_per_m: float = 0.005
-    """Heading drift per metre driven (wheel slip and unequal wheel radii of a differential drive)."""
+    odom_track_m: float = 0.33
+    odom_slip_m_per_sqrt_m: float = 0.002
+    """Random slip of each wheel, growing with the square root of its travel (a Pioneer on concrete).
+
+    It makes the heading the odometry's weakest part: 2 mm per sqrt(m) on each wheel of a 0.33 m
+    track is 8.6 mrad per sqrt(m) of heading. A smaller figure (0.005 rad per m was used before)
+    makes the smoother trust a drifting heading against the walls and bearings that would correct it.
+    """
+    odom_scale_sigma: float = 0.0005
+    """Each wheel's remaining scale error after calibration (UMBmark), relative."""
+    odom_track_sigma: float = 0.005
+    """The effective track's error, relative (tyre contact width): a heading error per radian turned."""
+    odom_sigma_floor_m: float = 0.0002
     uncertain_sigma_m: float = 0.03
     lost_sigma_m: float = 0.5
     lost_after_s: float = 10.0
@@ -89,31 +99,46 @@ class EstimatorConfig:
     measures what it gains."""
     landmark_memory_s: float = 10.0
     """A CAD-shift variable is kept (not marginalised) this long after its entity was last seen."""
-    decorrelation_m: float = 0.0
+    decorrelation_m: float = 0.5
     """Errors that do not change from scan to scan (silhouette quantisation, the beam model's residual,
     the CAD error) are counted once per this much travel of the laser per map entity: a scan's
     measurement of an entity seen from almost the same place is down-weighted (0 disables).
 
-    Off by default: at 0.5 m it cut the error on dev seeds 7, 8 (mean 18.6 -> 16.2 mm, std 16.6 ->
-    12.5 mm), but in both runs tried with it on (with the bearing edge check, or with tighter bearing
-    sigmas) the estimate diverged along the first row of seed 1001; not understood yet."""
+    With the honest odometry noise and far-pillar ranges, on dev seeds 7, 8, 9 (quick eval): mean
+    11.8 -> 9.3 mm, std 7.8 -> 5.7, p95 29.1 -> 19.3, max 33.2 -> 22.5. (Tried before with the old,
+    too confident heading noise, it diverged along the first row of seed 1001.)"""
     decorrelation_rad: float = 0.01
     """... or per this much turn (the beam grid moves over a far pillar by a spacing per 0.5 deg)."""
     min_view_weight: float = 0.02
+    far_pillar_ranges: bool = True
+    """A pillar with too few points for ICP (far) gives its range as well as its bearing.
 
-    def odometry_noise(self, delta: np.ndarray) -> gtsam.noiseModel.Base:
-        """The noise of the odometry step ``delta`` (x, y, yaw in the previous pose's frame)."""
-        return fx.odometry_noise(
-            math.hypot(delta[0], delta[1]),
-            delta[2],
-            (self.odom_sigma_per_m, self.odom_sigma_per_rad, self.odom_sigma_floor_m),
-            self.odom_yaw_sigma_per_m,
+    Along a row by a side wall, nothing but far pillars fixes the robot along its way; their bearings
+    do so to a beam's footprint (0.1-0.4 m at 20-60 m, with errors that persist for metres), their
+    ranges to a centimetre or two. Dev seeds 7, 8 (quick eval): mean 13.2 -> 9.0 and 16.6 -> 10.1 mm,
+    p95 23.4 -> 17.2 and 35.7 -> 31.0 mm. Off: bearings only, as the seed (§4.2.2) did."""
+
+    @property
+    def odometry(self) -> fx.DiffDriveOdometryNoise:
+        return fx.DiffDriveOdometryNoise(
+            self.odom_track_m,
+            self.odom_slip_m_per_sqrt_m,
+            self.odom_scale_sigma,
+            self.odom_track_sigma,
+            self.odom_sigma_floor_m,
         )
 
+    def odometry_cov(self, delta: np.ndarray) -> np.ndarray:
+        """The covariance of the odometry step ``delta`` (x, y, yaw in the previous pose's frame)."""
+        return fx.odometry_cov(delta, self.odometry)
+
     def validate(self) -> None:
-        for name in ("lag_s", "odom_sigma_per_m", "odom_sigma_per_rad", "odom_sigma_floor_m"):
+        for name in ("lag_s", "odom_track_m", "odom_slip_m_per_sqrt_m", "odom_sigma_floor_m"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name}: must be positive, got {getattr(self, name)}")
+        for name in ("odom_scale_sigma", "odom_track_sigma"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0 < self.uncertain_sigma_m < self.lost_sigma_m:
             raise ValueError("uncertain_sigma_m must be positive and below lost_sigma_m")
         if not self.lost_after_s > 0:
@@ -140,6 +165,7 @@ class EstimatorConfig:
             icp_gate_m=self.icp_gate_m,
             cad_shift_variables=self.cad_shift_variables,
             range_bias_variable=self.range_bias,
+            far_pillar_ranges=self.far_pillar_ranges,
         )
 
 
@@ -260,6 +286,10 @@ class EstimatorCore:
         self.reports: list[ScanReport] = []
         self.scans_processed = 0
         self.keep_reports = False
+        self.movable_walls: np.ndarray | None = None  # per map wall line: a sliding wall (global init)
+        self._global: GlobalRequest | None = None
+        self._global_search: GlobalSearch | None = None
+        self._global_out: list[Output] = []
 
     def inputs(self) -> dict[str, type[Message]]:
         return {
@@ -275,7 +305,8 @@ class EstimatorCore:
         if isinstance(msg, LaserScan):
             self._pending.append(msg)
             self._process_pending()
-            return []
+            out, self._global_out = self._global_out, []
+            return out
         if isinstance(msg, WheelOdometry):
             self.odom.add(msg)
             self._process_pending()
@@ -291,9 +322,9 @@ class EstimatorCore:
             if len(msg.covariance) == 9
             else np.diag([0.25, 0.25, 0.03])
         )
-        if cov[0, 0] + cov[1, 1] > 2 * GLOBAL_INIT_VARIANCE_M2:
-            log.warning("global initialisation requested: not available in this core; using the given pose")
-            cov = np.diag([1.0, 1.0, 0.1])
+        if wants_global(msg, cov, GLOBAL_INIT_VARIANCE_M2):
+            self._start_global(msg)
+            return
         self._init = InitialPose()
         self._init.CopyFrom(msg)
         del self._init.covariance[:]
@@ -306,6 +337,29 @@ class EstimatorCore:
     def initialised(self) -> bool:
         return self._last is not None
 
+    def _start_global(self, msg: InitialPose) -> None:
+        """Global initialisation (module ``globalinit``) from the next scan; no pose until it answers."""
+        self._init, self._graph, self._last, self._global = None, None, None, None
+        try:
+            if self._global_search is None:
+                self._global_search = GlobalSearch(self.model, movable=self.movable_walls)
+            self._global = GlobalRequest(self._global_search, msg, self.robot)
+        except ValueError as e:
+            log.error("global initialisation: %s", e)
+            self._global_out.append(Output("global_init", failed_result(self.robot, msg, str(e))))
+
+    def _global_scan(self, scan: LaserScan) -> None:
+        assert self._global is not None
+        done = self._global.add(scan, self.odom, self.config.mount)
+        if done is None:
+            return
+        self._global = None
+        result, start = done
+        log.info("global initialisation: %s (%.2f s CPU)", result.reason, result.cpu_s)
+        self._global_out.append(Output("global_init", result))
+        if start is not None:
+            self.initialise(start)
+
     # --- scans
     def _process_pending(self) -> None:
         while self._pending and len(self.odom):
@@ -314,7 +368,9 @@ class EstimatorCore:
             if self.odom.last_stamp_ns < end_ns:
                 return
             self._pending.pop(0)
-            if self._init is not None:
+            if self._global is not None:
+                self._global_scan(scan)
+            elif self._init is not None:
                 self.process_scan(scan)
 
     def process_scan(self, scan: LaserScan) -> ScanReport:
@@ -361,14 +417,14 @@ class EstimatorCore:
         assert self._graph is not None and self._last is not None
         _, odom_prev, pose_prev, cov_prev = self._last
         delta = relative_poses(odom_prev, odom_now[None])[0]
-        noise = self.config.odometry_noise(delta)
+        step_cov = self.config.odometry_cov(delta)
         self._graph.key += 1
         k = self._graph.key
+        noise = gtsam.noiseModel.Gaussian.Covariance(step_cov)
         factors.add(gtsam.BetweenFactorPose2(X(k - 1), X(k), _pose2(delta), noise))
         pred = _compose(_vec(pose_prev), delta)
-        sig = np.asarray(noise.sigmas())
         world = _propagate(cov_prev, _vec(pose_prev), delta)
-        return pred, _to_local(world, pred[2]) + np.diag(sig**2)
+        return pred, _to_local(world, pred[2]) + step_cov
 
     def _measurements(
         self, beams, pred: np.ndarray, pred_cov: np.ndarray, factors: gtsam.NonlinearFactorGraph
@@ -413,12 +469,7 @@ class EstimatorCore:
         odom_now = self.odom.at(np.array([stamp_ns]))[0]
         delta = relative_poses(odom_scan, odom_now[None])[0]
         out = _compose(pose, delta)
-        cfg = self.config
-        d = math.hypot(delta[0], delta[1])
-        grow = np.diag(
-            [(cfg.odom_sigma_per_m * d) ** 2] * 2 + [(cfg.odom_sigma_per_rad * abs(delta[2])) ** 2]
-        )
-        cov_now = _propagate(cov, pose, delta) + grow
+        cov_now = _propagate(cov, pose, delta) + _to_world(self.config.odometry_cov(delta), pose[2])
         self._seq += 1
         return PoseEstimate(
             header=Header(stamp_ns=stamp_ns, frame_id="map", robot=self.robot, seq=self._seq),
@@ -490,6 +541,13 @@ def _to_local(world_cov: np.ndarray, yaw_rad: float) -> np.ndarray:
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return R.T @ world_cov @ R
+
+
+def _to_world(local_cov: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """A body-frame (x, y, yaw) covariance of a pose of heading ``yaw_rad`` in map axes."""
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return R @ local_cov @ R.T
 
 
 def _pose2(v: np.ndarray) -> gtsam.Pose2:

@@ -4,7 +4,8 @@ Seed 000 fused its wall, pillar and bearing measurements with odometry in an EKF
 figures of ``sextant eval localization`` (EVALUATION.md rule 7) this core runs the same feature
 extraction as :class:`EstimatorCore` but filters instead of smoothing, and models what the seed
 modelled: beam width yes; no motion compensation of the interlaced scans (the seed skipped it), no
-range-bias estimate, no CAD-shift variables (the map's error is a floor on every measurement).
+range-bias estimate, no CAD-shift variables (the map's error is a floor on every measurement), far
+pillars as bearings only.
 
 The state is the pose; its covariance lives in the pose's local tangent, as gtsam's marginals do,
 so the measurement Jacobians of :mod:`factors` serve the update unchanged. Each measurement passes
@@ -36,7 +37,11 @@ from sextant.services.estimator.mapmodel import MapModel
 def ekf_config(base: EstimatorConfig | None = None) -> EstimatorConfig:
     """The seed's modelling choices on top of ``base``."""
     return dataclasses.replace(
-        base or EstimatorConfig(), motion_compensation=False, range_bias=False, cad_shift_variables=False
+        base or EstimatorConfig(),
+        motion_compensation=False,
+        range_bias=False,
+        cad_shift_variables=False,
+        far_pillar_ranges=False,
     )
 
 
@@ -76,11 +81,8 @@ class EkfCore(EstimatorCore):
         assert self._last is not None
         _, odom_prev, pose_prev, cov_prev = self._last
         delta = relative_poses(odom_prev, odom_now[None])[0]
-        noise = self.config.odometry_noise(delta)
         pred = _compose(pose_prev, delta)
-        cov = _to_local(_propagate(cov_prev, pose_prev, delta), pred[2]) + np.diag(
-            np.asarray(noise.sigmas()) ** 2
-        )
+        cov = _to_local(_propagate(cov_prev, pose_prev, delta), pred[2]) + self.config.odometry_cov(delta)
         self._state = (pred, cov)
         return pred, cov
 

@@ -18,6 +18,7 @@ point errors take ``c`` and return a second Jacobian with respect to it; a beari
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import gtsam
 import numpy as np
@@ -149,23 +150,49 @@ def robust(cov: np.ndarray, kernel: bool = True) -> gtsam.noiseModel.Base:
     return gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(HUBER_K), base)
 
 
-def odometry_noise(
-    distance_m: float,
-    turn_rad: float,
-    config_sigmas: tuple[float, float, float],
-    yaw_per_m: float | None = None,
-) -> gtsam.noiseModel.Base:
-    """Odometry between two scans: sigmas grow with the distance driven and the angle turned.
+@dataclass(frozen=True)
+class DiffDriveOdometryNoise:
+    """How good a differential drive's wheel odometry is, wheel by wheel (``odometry_cov``).
 
-    ``config_sigmas`` = (translation per metre, heading per radian turned, floor); the heading also
-    drifts ``yaw_per_m`` per metre driven (wheel slip, unequal wheel radii; half the translation
-    figure when not given).
+    Each wheel's travel is off by a random slip that grows with the square root of its travel (a
+    random walk, ``slip_m_per_sqrt_m``) and by its calibration's scale error (``scale_sigma``,
+    relative); the track by ``track_sigma`` (relative). The heading is the difference of the wheels
+    over the track, so a millimetre of slip on one wheel turns the robot by 3 mrad: heading is what
+    the odometry knows worst, and what it must not claim to know better.
+
+    The calibration errors are the same on every step: counted as independent per step they would
+    average away. Each step's share is sized so that the sum is right over ``scale_correlation_m``
+    of travel and over a turn of ``turn_correlation_rad`` (a row end), and grows with the square root
+    beyond, as a between-factor chain can only grow.
     """
-    per_m, per_rad, floor = config_sigmas
-    yaw_per_m = 0.5 * per_m if yaw_per_m is None else yaw_per_m
-    s_xy = floor + per_m * distance_m
-    s_yaw = 0.1 * floor + per_rad * abs(turn_rad) + yaw_per_m * distance_m
-    return gtsam.noiseModel.Diagonal.Sigmas(np.array([s_xy, s_xy, s_yaw]))
+
+    track_m: float = 0.33
+    slip_m_per_sqrt_m: float = 0.002
+    scale_sigma: float = 0.0005
+    track_sigma: float = 0.005
+    floor_m: float = 0.0002
+    scale_correlation_m: float = 10.0
+    turn_correlation_rad: float = math.pi / 2
+
+
+def odometry_cov(delta: np.ndarray, noise: DiffDriveOdometryNoise) -> np.ndarray:
+    """Covariance of the odometry step ``delta`` (x, y, yaw in the previous pose's frame).
+
+    From the wheels' travel errors e_l, e_r and the track's heading error e_T: along = (e_l + e_r) / 2,
+    yaw = (e_r - e_l) / T + e_T, and the lateral drift of a heading error made on the way, d / 2 times
+    it (with its correlation).
+    """
+    d = float(math.hypot(delta[0], delta[1])) * (1.0 if delta[0] >= 0 else -1.0)
+    turn = float(delta[2])
+    T = noise.track_m
+    s = np.abs([d - 0.5 * T * turn, d + 0.5 * T * turn])
+    wheel_var = (noise.slip_m_per_sqrt_m**2 + noise.scale_sigma**2 * noise.scale_correlation_m) * s
+    track_var = noise.track_sigma**2 * abs(turn) * noise.turn_correlation_rad
+    yaw = np.array([-1.0 / T, 1.0 / T, 1.0])
+    J = np.vstack([[0.5, 0.5, 0.0], 0.5 * d * yaw, yaw])
+    cov = J @ np.diag([wheel_var[0], wheel_var[1], track_var]) @ J.T
+    cov = 0.5 * (cov + cov.T)
+    return cov + np.diag([noise.floor_m**2, noise.floor_m**2, (noise.floor_m / T) ** 2])
 
 
 # ----------------------------------------------------------------------------------------- factors

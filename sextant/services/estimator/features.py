@@ -40,6 +40,7 @@ PERPENDICULAR_LIMIT_RAD = math.radians(15.0)
 SAMPLE_STEP_M = 0.02  # pillar outlines are sampled this finely for ICP
 POINT_SIGMA_M = 0.0105  # LMS 291: 10 mm noise, 10 mm quantisation
 STICK_RADIUS_M = 0.015
+FAR_RANGE_FLOOR_M = 0.01  # a far pillar's range: what the beam-width model leaves (reads ~1 cm short)
 EDGE_CLEARANCE_M = 0.5  # a beam beside a far pillar that reads nearer than this behind it hides an edge
 
 
@@ -63,6 +64,8 @@ class FeatureConfig:
     )
     range_bias_variable: bool = True  # the graph estimates the laser's range bias: only its residual here
     bearing_edge_check: bool = False  # no bearing from a silhouette with a hidden edge (experimental)
+    far_pillar_ranges: bool = True  # fewer than min_icp_points: range and bearing, not bearing alone
+    min_range_points: int = 2
 
 
 @dataclass(frozen=True)
@@ -345,7 +348,85 @@ class FeatureExtractor:
                     return self._pillar_point(k, res, centre_r, origin, beams.half_width_rad), near[
                         res.inliers
                     ]
-        return self._pillar_bearing(k, near, beams, q, centre_r, origin), near
+        bearing = self._pillar_bearing(k, near, beams, q, centre_r, origin)
+        if cfg.far_pillar_ranges and bearing is not None and near.size >= cfg.min_range_points:
+            ranged = self._pillar_range_bearing(k, near, beams, q, centre_r, origin, bearing)
+            if ranged is not None:
+                return ranged, near
+        return bearing, near
+
+    def _pillar_range_bearing(
+        self,
+        k: int,
+        near: np.ndarray,
+        beams: Beams,
+        q: np.ndarray,
+        centre_r: np.ndarray,
+        origin: np.ndarray,
+        bearing: BearingMeasurement,
+    ) -> PointMeasurement | None:
+        """A far pillar's position from its bearing and its range (``far_pillar_ranges``).
+
+        Too few points for ICP to fix the pillar across the line of sight, but each of them reads the
+        range to the face it hit to a centimetre. With the outline (visible samples ``q``) placed
+        across the line of sight where the bearing says, each beam's predicted range is that of the
+        nearest sample inside its cone (rough faces of known reflectivity; near its axis otherwise);
+        the trimmed mean of measured minus predicted moves the pillar along the line of sight. A
+        pillar ahead or behind then fixes the robot along its way, which a bearing alone does only to
+        a beam's footprint.
+        """
+        cfg, pillar = self.config, self.model.pillars[k]
+        if not q.shape[0]:
+            return None
+        r = max(float(np.linalg.norm(centre_r - origin)), 1e-9)
+        u = (centre_r - origin) / r
+        # Across the line of sight the centre is where the bearing says; the ranges say how far.
+        t = np.array([-u[1], u[0]])
+        across = r * float(_wrap(bearing.z_rad - math.atan2(u[1], u[0])))
+        across_sigma = r * bearing.sigma_rad
+        # A rough face of known reflectivity answers from the nearest part of the beam's cone; any
+        # other from near the beam's axis (seed §4.1).
+        half = beams.half_width_rad if (cfg.beam_width_model and pillar.compensable) else 0.0
+        half = max(half, 0.5 * SAMPLE_STEP_M / r)
+        o, a = beams.origin_m[near], beams.angle_rad[near]
+        step = float(np.clip(0.5 * across_sigma, 0.01, 0.1))
+        predicted = _cone_ranges(q + across * t, o, a, half)
+        ahead = _cone_ranges(q + (across + step) * t, o, a, half)
+        behind = _cone_ranges(q + (across - step) * t, o, a, half)
+        # A beam near the silhouette's edge reads a range that the bearing's error moves a lot (or
+        # that would miss the pillar: no range from it).
+        ok = np.isfinite(predicted) & np.isfinite(ahead) & np.isfinite(behind)
+        with np.errstate(invalid="ignore"):  # inf - inf where the beam misses: not used
+            slope = np.where(ok, ahead - behind, 0.0) / (2 * step)
+        var = POINT_SIGMA_M**2 + (slope * across_sigma) ** 2
+        residual = beams.range_m[near] - predicted
+        if ok.sum() < cfg.min_range_points:
+            return None
+        residual, var = residual[ok], var[ok]
+        w = 1.0 / var
+        centre = float(np.sum(w * residual) / w.sum())
+        keep = np.abs(residual - centre) < cfg.icp_gate_m + 3.0 * np.sqrt(var)
+        if keep.sum() < cfg.min_range_points:
+            return None
+        w = w[keep]
+        radial_info = float(w.sum())
+        rng = r + float(np.sum(w * residual[keep]) / w.sum())
+        ub = np.array([math.cos(bearing.z_rad), math.sin(bearing.z_rad)])
+        tb = np.array([-ub[1], ub[0]])
+        # The bearing's sigma has the CAD error across the line of sight in it already.
+        radial_var = 1.0 / radial_info + FAR_RANGE_FLOOR_M**2 + self._bias_var + self._map_var
+        cov = radial_var * np.outer(ub, ub)
+        cov = cov + (rng * bearing.sigma_rad) ** 2 * np.outer(tb, tb)
+        return PointMeasurement(
+            "pillar_rb",
+            k,
+            self.model.pillar_centres_m[k],
+            origin + rng * ub,
+            cov,
+            int(keep.sum()),
+            mount_m=origin,
+            feature=pillar.index,
+        )
 
     def _compensated_icp(
         self, near: np.ndarray, beams: Beams, q: np.ndarray, n: np.ndarray, first: IcpResult
@@ -577,6 +658,16 @@ def icp_translation(
             break
     nm = normals[match]
     return IcpResult(d, np.einsum("ij,ik->jk", nm[inl], nm[inl]), inl, match)
+
+
+def _cone_ranges(
+    samples: np.ndarray, origin_m: np.ndarray, angle_rad: np.ndarray, half_rad: float
+) -> np.ndarray:
+    """Per beam (origin, direction), the range of the nearest outline sample inside its cone (or inf)."""
+    rel = samples[None, :, :] - origin_m[:, None, :]
+    d = np.hypot(rel[..., 0], rel[..., 1])
+    inside = np.abs(_wrap(np.arctan2(rel[..., 1], rel[..., 0]) - angle_rad[:, None])) <= half_rad
+    return np.where(inside, d, np.inf).min(axis=1)
 
 
 def _rot(yaw: float) -> np.ndarray:

@@ -12,6 +12,7 @@ import logging
 from sextant.services.bus.config import ConfigError
 from sextant.services.bus.shell import ServiceContext, run_core
 from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
+from sextant.services.estimator.globalinit import movable_walls
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.world.map import read_dxf
 
@@ -22,7 +23,8 @@ def run(ctx: ServiceContext) -> None:
     config = ctx.table(EstimatorConfig)
     if not config.map_path:
         raise ConfigError(f"{ctx.config_path} [estimator]: map_path is required (the given map, a DXF)")
-    model = MapModel.from_world(read_dxf(config.map_path))
+    world = read_dxf(config.map_path)
+    model = MapModel.from_world(world)
     log.info(
         "map %s: %d wall lines, %d pillars, %d grid points",
         config.map_path,
@@ -30,4 +32,6 @@ def run(ctx: ServiceContext) -> None:
         len(model.pillars),
         len(model.grid_m),
     )
-    run_core(ctx, EstimatorCore(ctx.robot, model, config))
+    core = EstimatorCore(ctx.robot, model, config)
+    core.movable_walls = movable_walls(world, model)  # global initialisation does not trust them
+    run_core(ctx, core)
