@@ -7,7 +7,7 @@ import math
 import pytest
 
 from sextant.schemas import Detection, DetectionKind, MarkResult, MissionState, MissionStatus
-from sextant.schemas.estimation_pb2 import ObjectHeatMap
+from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
 from sextant.services.ui.state import CHI2_2DOF_95, BadMessage, FleetView, ellipse_95, overlay_marks
 
 
@@ -64,3 +64,31 @@ def test_a_heat_map_whose_cells_do_not_fit_is_refused_by_name():
     with pytest.raises(BadMessage, match=r"resolution_m 0\.0 or origin"):
         view.on_heatmap(ObjectHeatMap(artifact_id="p1", width=1, height=1, cells=b"a"))
     assert view.heatmap_list() == [] and view.versions["heatmap"] == 0
+
+
+def _answer(chosen: int, *poses: tuple[float, float, float, float]) -> GlobalInitResult:
+    result = GlobalInitResult(chosen=chosen, ambiguous=chosen < 0, reason="two aisles look alike")
+    for x, y, yaw, score in poses:
+        result.hypotheses.add(x_m=x, y_m=y, yaw_rad=yaw, score=score)
+    return result
+
+
+def test_a_global_init_answer_is_shown_until_the_pose_is_set():
+    view = FleetView()
+    version = view.versions["fleet"]
+    view.on_global_init("r1", _answer(-1, (3.0, 4.0, 0.5, 0.9), (13.0, 4.0, 0.5, 0.88)))
+    shown = view.fleet(0.0)["robots"]["r1"]["global_init"]
+    assert view.versions["fleet"] > version
+    assert (shown["chosen"], shown["ambiguous"], len(shown["hypotheses"])) == (-1, True, 2)
+    assert shown["hypotheses"][1] == pytest.approx({"x_m": 13.0, "y_m": 4.0, "yaw_rad": 0.5, "score": 0.88})
+    view.clear_global_init("r1")
+    assert view.fleet(0.0)["robots"]["r1"]["global_init"] is None
+
+
+def test_a_global_init_answer_choosing_a_pose_it_lacks_is_refused():
+    view = FleetView()
+    with pytest.raises(BadMessage, match="global init of r2: chosen 2 of 1 hypotheses"):
+        view.on_global_init("r2", _answer(2, (1.0, 1.0, 0.0, 0.5)))
+    with pytest.raises(BadMessage, match="non-finite"):
+        view.on_global_init("r2", _answer(0, (math.nan, 1.0, 0.0, 0.5)))
+    assert "r2" not in view.robots or view.robots["r2"].global_init is None

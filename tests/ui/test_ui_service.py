@@ -31,7 +31,7 @@ from sextant.schemas import (
     PoseStatus,
     Severity,
 )
-from sextant.schemas.estimation_pb2 import ObjectHeatMap
+from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
 from sextant.services.bus import streams as st
 from sextant.services.bus.session import Bus, BusConfig
 from sextant.services.ui import accounts as acc
@@ -208,6 +208,9 @@ BAD_COMMANDS = [
     ({"robot": "r1", "action": "initial_pose", "x_m": "1", "y_m": 0, "yaw_rad": 0}, {}, 400, "x_m: a finite"),
     ({"robot": "r1", "action": "deselect", "boxes": [[1, 2, 3]]}, {}, 400, "boxes[0]: [x0, y0, x1, y1]"),
     ({"robot": "r1", "action": "localisation", "broken": "yes"}, {}, 400, "broken: true or false"),
+    ({"robot": "r1", "action": "find_robot", "region_m": [0, 0, 5]}, {}, 400, "region_m: [x0, y0, x1, y1]"),
+    ({"robot": "r1", "action": "find_robot", "region_m": [0, "a", 5, 5]}, {}, 400, "region_m[1]: a finite"),
+    ({"robot": "r1", "action": "find_robot", "region_m": [5, 0, 1, 5]}, {}, 400, "needs x0 < x1 and y0 < y1"),
     ({"robot": "r1", "action": "stop"}, {"Origin": "http://evil.example"}, 403, "another origin"),
     ({"robot": "r1", "action": "stop"}, {"Content-Type": "text/plain"}, 415, "application/json"),
 ]
@@ -215,6 +218,7 @@ BAD_COMMANDS = [
 
 def test_a_bad_command_is_refused_saying_why(start_ui, accounts: Path, bus: Bus):
     commands = _collect(bus, "sx/*/mission_cmd", MissionCommand)
+    poses = _collect(bus, "sx/*/initial_pose", InitialPose)
     page = start_ui(f'accounts = "{accounts}"')
     page.login(*OPERATOR)
     for body, headers, code, error in BAD_COMMANDS:
@@ -223,7 +227,7 @@ def test_a_bad_command_is_refused_saying_why(start_ui, accounts: Path, bus: Bus)
     status, reply = page.request("POST", "/api/command", b"{not json", {"Content-Type": "application/json"})
     assert status == 400 and "not JSON" in reply["error"]
     time.sleep(0.3)
-    assert commands == []
+    assert commands == [] and poses == []
 
 
 def test_detections_and_heat_maps_reach_the_page(start_ui, accounts: Path, bus: Bus):
@@ -406,3 +410,39 @@ def test_off_loopback_without_tls_the_ui_does_not_start(procs, write_config, acc
     proc = procs.sextant("run", "ui", "--robot", "base", "--config", str(config))
     out = proc.communicate(timeout=30)[0]
     assert proc.returncode == 2 and "[ui]: host: '0.0.0.0' is not loopback" in out and "tls_cert" in out
+
+
+def test_find_robot_asks_the_estimator_and_its_answer_reaches_the_page(start_ui, accounts: Path, bus: Bus):
+    asked = _collect(bus, "sx/r2/initial_pose", InitialPose)
+    page = start_ui(f'accounts = "{accounts}"')
+    page.login(*VIEWER)
+    assert page.command({"robot": "r2", "action": "find_robot"})[0] == 403  # a viewer does not
+    page.login(*OPERATOR)
+    live = LiveView(page.websocket())
+    try:
+        assert page.command({"robot": "r2", "action": "find_robot"}) == (
+            200, {"ok": True, "message": "find r2 in the whole map sent"})  # fmt: skip
+        region = {"robot": "r2", "action": "find_robot", "region_m": [1, 2, 10.5, 8]}
+        assert page.command(region)[0] == 200
+        wait_for(lambda: len(asked) == 2, 10, "both searches on the bus")
+        answer = GlobalInitResult(chosen=-1, ambiguous=True, reason="two aisles alike")
+        answer.hypotheses.add(x_m=3.0, y_m=4.0, yaw_rad=0.5, score=0.91)
+        answer.hypotheses.add(x_m=13.0, y_m=4.0, yaw_rad=0.5, score=0.9)
+        answer.header.stamp_ns = time.time_ns()
+        shown = _until(
+            lambda: live.get("fleet", "robots", "r2", "global_init"),
+            lambda: bus.publish("global_init", answer, robot="r2"),
+            "r2's global init answer",
+        )
+        assert (shown["chosen"], shown["ambiguous"], shown["reason"]) == (-1, True, "two aisles alike")
+        assert [h["x_m"] for h in shown["hypotheses"]] == [3.0, 13.0]
+        pick = {"robot": "r2", "action": "initial_pose", "x_m": 13.0, "y_m": 4.0, "yaw_rad": 0.5}
+        assert page.command(pick)[0] == 200
+        wait_for(lambda: live.get("fleet", "robots", "r2", "global_init") is None, 10, "the arrows gone")
+        wait_for(lambda: len(asked) == 3, 10, "the chosen pose on the bus")
+    finally:
+        live.close()
+    whole, part, chosen = (m for _, m in asked)
+    assert whole.global_search and list(whole.region_m) == [] and whole.header.frame_id == "map"
+    assert part.global_search and list(part.region_m) == [1, 2, 10.5, 8]
+    assert not chosen.global_search and (chosen.x_m, chosen.y_m, chosen.yaw_rad) == (13.0, 4.0, 0.5)

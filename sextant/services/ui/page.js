@@ -85,6 +85,8 @@ async function send(action, extra) {
 for (const a of ["start", "pause", "resume", "stop"]) $(a).onclick = () => send(a);
 $("setpose").onclick = () => { tool = "pose"; firstClick = null; $("hint").textContent = "click where the robot is, then where it faces"; };
 $("deselect").onclick = () => { tool = "box"; firstClick = null; $("hint").textContent = "click two corners of the area to leave out"; };
+$("findrobot").onclick = () => { tool = null; firstClick = null; send("find_robot", {region_m: null}); };
+$("findarea").onclick = () => { tool = "region"; firstClick = null; $("hint").textContent = "click two corners of the area to search"; };
 $("localisation").onclick = () => {
   const r = robotRow($("robot").value);
   send("localisation", {broken: !(r && r.localisation_broken)});
@@ -108,11 +110,16 @@ const toM = (px, py) => [px / view.k + view.x0, view.y1 - py / view.k];
 function eventM(e) { const r = e.target.getBoundingClientRect(); return toM(e.clientX - r.left, e.clientY - r.top); }
 
 $("map").addEventListener("click", (e) => {
-  if (!tool || !view) return;
+  if (!view) return;
   const m = eventM(e);
+  const h = !firstClick && tool !== "box" && tool !== "region" ? nearHypothesis(m) : null;
+  if (h) { acceptHypothesis(h); tool = null; render(); return; }
+  if (!tool) return;
   if (!firstClick) { firstClick = m; render(); return; }
   if (tool === "pose") {
     send("initial_pose", {x_m: firstClick[0], y_m: firstClick[1], yaw_rad: Math.atan2(m[1] - firstClick[1], m[0] - firstClick[0])});
+  } else if (tool === "region") {
+    send("find_robot", {region_m: [Math.min(firstClick[0], m[0]), Math.min(firstClick[1], m[1]), Math.max(firstClick[0], m[0]), Math.max(firstClick[1], m[1])]});
   } else {
     send("deselect", {boxes: [[Math.min(firstClick[0], m[0]), Math.min(firstClick[1], m[1]), Math.max(firstClick[0], m[0]), Math.max(firstClick[1], m[1])]]});
   }
@@ -204,6 +211,68 @@ function drawRobot(g, name, r) {
   g.font = "bold 12px sans-serif"; g.fillText(name, q[0] + 10, q[1] - 10);
 }
 
+// -- global initialisation ("Find robot"): the estimator's hypotheses, best first ---------------
+
+function globalInit() { const r = robotRow($("robot").value); return r && r.global_init; }
+
+function acceptHypothesis(h) {  // a normal initial pose at the hypothesis
+  if (state.me && state.me.role === "operator") send("initial_pose", {x_m: h.x_m, y_m: h.y_m, yaw_rad: h.yaw_rad});
+}
+
+let seenGlobalInit = null;
+function armOnAmbiguous() {  // a new ambiguous answer: the next two clicks set the pose (or one accepts an arrow)
+  const gi = globalInit(), key = gi ? $("robot").value + "/" + gi.stamp_ns : null;
+  if (key === seenGlobalInit) return;
+  seenGlobalInit = key;
+  if (gi && gi.ambiguous && state.me && state.me.role === "operator" && !tool) {
+    tool = "pose"; firstClick = null; $("hint").textContent = "ambiguous: click the robot's pose (or a numbered arrow)";
+  }
+}
+
+function nearHypothesis(m) {
+  const gi = globalInit();
+  if (!gi || !view) return null;
+  let best = null, bestPx = 10;
+  for (const h of gi.hypotheses) {
+    const d = Math.hypot(h.x_m - m[0], h.y_m - m[1]) * view.k;
+    if (d < bestPx) { best = h; bestPx = d; }
+  }
+  return best;
+}
+
+function drawHypotheses(g) {
+  const gi = globalInit();
+  if (!gi) return;
+  const color = robotColor($("robot").value);
+  gi.hypotheses.forEach((h, i) => {
+    const q = toPx(h.x_m, h.y_m), yaw = h.yaw_rad, chosen = i === gi.chosen;
+    g.save(); g.strokeStyle = chosen ? color : "#666"; g.fillStyle = chosen ? color : "rgba(255,255,255,0.8)";
+    g.lineWidth = chosen ? 2.5 : 1.5; g.beginPath();
+    g.moveTo(q[0] + 11 * Math.cos(-yaw), q[1] + 11 * Math.sin(-yaw));
+    g.lineTo(q[0] + 6 * Math.cos(-yaw + 2.5), q[1] + 6 * Math.sin(-yaw + 2.5));
+    g.lineTo(q[0] + 6 * Math.cos(-yaw - 2.5), q[1] + 6 * Math.sin(-yaw - 2.5)); g.closePath();
+    g.fill(); g.stroke();
+    g.fillStyle = chosen ? color : "#333"; g.font = (chosen ? "bold " : "") + "11px sans-serif";
+    g.fillText(String(i + 1), q[0] + 8, q[1] + 12); g.restore();
+  });
+}
+
+function panelGlobalInit() {
+  const gi = globalInit();
+  if (!gi) { $("globalinit").innerHTML = ""; return; }
+  const head = gi.ambiguous ? `<div class="ambiguous">ambiguous: click the robot's pose</div>`
+    : gi.chosen >= 0 ? `<div>found: started from ${gi.chosen + 1}</div>` : "";
+  const why = gi.reason ? `<small>${esc(gi.reason)}</small>` : "";
+  const rows = gi.hypotheses.map((h, i) => `<div class="hyp${i === gi.chosen ? " chosen" : ""}" data-i="${i}" ` +
+    `title="click to set the pose here">${i + 1}: (${h.x_m.toFixed(2)}, ${h.y_m.toFixed(2)}) m, ` +
+    `${(h.yaw_rad * 180 / Math.PI).toFixed(0)}°, score ${h.score.toFixed(2)}</div>`).join("");
+  $("globalinit").innerHTML = `<h3>Find robot</h3>${head}${why}${rows || "no pose found"}`;
+  for (const el of document.querySelectorAll("#globalinit .hyp")) {
+    el.onclick = () => { acceptHypothesis(gi.hypotheses[Number(el.dataset.i)]); tool = null; firstClick = null; };
+  }
+  armOnAmbiguous();
+}
+
 function drawDetection(g, d) {
   const q = toPx(d.x_m, d.y_m), joint = d.source === "joint";
   const color = joint ? "#000" : robotColor(d.source);
@@ -249,6 +318,7 @@ function draw() {
   drawPoints(g, jobPoints(job).filter((p) => p.coord));
   if (state.rf) for (const d of [...state.rf.report.filter((d) => d.source === "joint"), ...state.rf.per_robot]) drawDetection(g, d);
   for (const [name, r] of robots) drawRobot(g, name, r);
+  drawHypotheses(g);
   drawTool(g);
   $("map").title = hoverText();
 }
@@ -327,7 +397,7 @@ function panelRf() {
 }
 
 function render() {
-  panelRobots(); panelJob(); panelRf();
+  panelRobots(); panelGlobalInit(); panelJob(); panelRf();
   if (!$("app").hidden) draw();
 }
 setInterval(() => { if (state.fleet && !$("app").hidden) render(); }, 1000);  // ages of poses move on

@@ -11,7 +11,8 @@ service (``<accounts>.sessions``, token hashes only), and with client certificat
 certificate is tied to the account of its name (:mod:`sextant.services.ui.web`). The page is live over a
 websocket (``/ws``) that pushes each part of the view when it changes. Only an ``operator`` may
 command, and only through this service, which runs as the base: commands go to
-``sx/<robot>/mission_cmd`` (``MissionCommand``), the initial pose to ``sx/<robot>/initial_pose``, and
+``sx/<robot>/mission_cmd`` (``MissionCommand``), the initial pose to ``sx/<robot>/initial_pose`` (also
+"Find robot": ``global_search``, optionally in ``region_m``, answered on ``sx/<robot>/global_init``), and
 a robot's localisation marked broken to ``sx/base/operator/localisation/<robot>`` (the aggregator
 then leaves its detections out).
 """
@@ -47,7 +48,7 @@ from sextant.schemas import (
     PoseEstimate,
     Severity,
 )
-from sextant.schemas.estimation_pb2 import ObjectHeatMap
+from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
 from sextant.services.bus import streams as st
 from sextant.services.bus.config import ConfigError
 from sextant.services.bus.shell import ServiceContext
@@ -173,7 +174,11 @@ class Ui:
         }  # fmt: skip
         for stream, (typ, fn) in records.items():  # sx/base/records/<robot>/<stream>
             bus.subscribe(st.base_record_key("*", stream), self._on(fn, 3), typ, st.RECORD)
-        for stream, typ, fn in (("pose", PoseEstimate, self._on_pose), ("battery", Battery, view.on_battery)):
+        robot_streams: tuple[tuple[str, type[Message], Callable[[str, Any], None]], ...] = (
+            ("pose", PoseEstimate, self._on_pose), ("battery", Battery, view.on_battery),
+            ("global_init", GlobalInitResult, view.on_global_init),
+        )  # fmt: skip
+        for stream, typ, fn in robot_streams:
             bus.subscribe(st.robot_key("*", stream), self._on(fn, 1), typ, st.stream(stream).qos)
         base = f"{st.PREFIX}/{st.BASE}"
         bus.subscribe(
@@ -281,13 +286,16 @@ class Ui:
             )
         if action == "initial_pose":
             text = self._initial_pose(robot, body)
+        elif action == "find_robot":
+            text = self._find_robot(robot, body)
         elif action == "localisation":
             text = self._localisation(robot, body)
         elif action in MISSION_ACTIONS:
             text = self._mission(robot, action, body)
         else:
             raise ValueError(
-                f"action {action!r}: one of initial_pose, localisation, {', '.join(MISSION_ACTIONS)}"
+                f"action {action!r}: one of initial_pose, find_robot, localisation, "
+                f"{', '.join(MISSION_ACTIONS)}"
             )
         log.info("operator %s: %s", session.user, text)
         return text
@@ -297,8 +305,24 @@ class Ui:
         pose = InitialPose(x_m=x, y_m=y, yaw_rad=yaw)
         pose.covariance.extend(INITIAL_POSE_COVARIANCE)
         pose.header.stamp_ns, pose.header.frame_id = self.ctx.now_ns(), "map"
+        with self.cond:
+            self.view.clear_global_init(robot)
+            self.cond.notify_all()
         self.ctx.bus.publish("initial_pose", pose, robot=robot)
         return f"initial pose ({x:.2f}, {y:.2f}) m, {math.degrees(yaw):.0f}° sent to {robot}"
+
+    def _find_robot(self, robot: str, body: dict[str, Any]) -> str:
+        """Global initialisation: the estimator searches the map, or ``region_m`` of it, for the robot."""
+        region = _region(body.get("region_m"))
+        pose = InitialPose(global_search=True)
+        pose.region_m.extend(region)
+        pose.header.stamp_ns, pose.header.frame_id = self.ctx.now_ns(), "map"
+        with self.cond:
+            self.view.clear_global_init(robot)
+            self.cond.notify_all()
+        self.ctx.bus.publish("initial_pose", pose, robot=robot)
+        where = "the whole map" if not region else "({:.1f}, {:.1f})–({:.1f}, {:.1f}) m".format(*region)
+        return f"find {robot} in {where} sent"
 
     def _localisation(self, robot: str, body: dict[str, Any]) -> str:
         broken = body.get("broken")
@@ -360,6 +384,18 @@ def _boxes(value: Any) -> list[list[float]]:
             raise ValueError(f"boxes[{i}]: [x0, y0, x1, y1] in metres")
         boxes.append([_finite({"v": v}, "v") for v in box])
     return boxes
+
+
+def _region(value: Any) -> list[float]:
+    """``region_m`` of a find request: absent or null for the whole map, else x0 < x1, y0 < y1 in metres."""
+    if value is None:
+        return []
+    if not isinstance(value, list) or len(value) != 4:
+        raise ValueError(f"region_m: [x0, y0, x1, y1] in metres or null, got {value!r}")
+    x0, y0, x1, y1 = (_finite({f"region_m[{i}]": v}, f"region_m[{i}]") for i, v in enumerate(value))
+    if not (x0 < x1 and y0 < y1):
+        raise ValueError(f"region_m: needs x0 < x1 and y0 < y1, got {value!r}")
+    return [x0, y0, x1, y1]
 
 
 def _map_segments(path: str) -> list[list[float]]:

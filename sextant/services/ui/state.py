@@ -26,11 +26,13 @@ from sextant.schemas import (
     PoseStatus,
     Severity,
 )
-from sextant.schemas.estimation_pb2 import ObjectHeatMap
+from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
 
 CHI2_2DOF_95 = 5.991
 """Squared Mahalanobis radius of the 95 % ellipse of a 2-D Gaussian."""
 MAX_HEATMAP_CELLS = 4_000_000
+MAX_HYPOTHESES = 20
+"""A global initialisation's answer shows at most this many of its poses (best first)."""
 
 
 class BadMessage(ValueError):
@@ -64,6 +66,8 @@ class RobotView:
     """Mark results of the robot's current job, by point id."""
     started_ns: int = 0
     localisation_broken: bool = False
+    global_init: dict[str, Any] | None = None
+    """The estimator's last answer to "Find robot" (None: none asked for or the pose was set since)."""
 
 
 class FleetView:
@@ -124,6 +128,27 @@ class FleetView:
     def on_operator_mark(self, robot: str, broken: bool) -> None:
         self.robot(robot).localisation_broken = broken
         self._touch("fleet")
+
+    def on_global_init(self, robot: str, result: GlobalInitResult) -> None:
+        hyps = [h for h in result.hypotheses[:MAX_HYPOTHESES]
+                if all(math.isfinite(v) for v in (h.x_m, h.y_m, h.yaw_rad, h.score))]  # fmt: skip
+        if len(hyps) != min(len(result.hypotheses), MAX_HYPOTHESES):
+            raise BadMessage(f"global init of {robot}: a hypothesis with a non-finite pose or score")
+        if not -1 <= result.chosen < len(hyps):
+            raise BadMessage(f"global init of {robot}: chosen {result.chosen} of {len(hyps)} hypotheses")
+        self.robot(robot).global_init = {
+            "hypotheses": [{"x_m": h.x_m, "y_m": h.y_m, "yaw_rad": h.yaw_rad, "score": h.score}
+                           for h in hyps],
+            "chosen": result.chosen, "ambiguous": result.ambiguous or result.chosen < 0,
+            "reason": result.reason, "stamp_ns": result.header.stamp_ns,
+        }  # fmt: skip
+        self._touch("fleet")
+
+    def clear_global_init(self, robot: str) -> None:
+        """A new search asked for, or the pose set: the old answer's arrows go."""
+        if robot in self.robots and self.robots[robot].global_init is not None:
+            self.robots[robot].global_init = None
+            self._touch("fleet")
 
     def on_detection(self, source: str, det: Detection) -> None:
         """``source``: the robot of a per-robot detection, or ``joint`` for the base's fused estimate."""
