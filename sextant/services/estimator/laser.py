@@ -33,21 +33,53 @@ class Mount:
 
 
 class OdomTrack:
-    """Recent odometry poses (odom frame, unwrapped yaw) for interpolation at arbitrary stamps."""
+    """Recent odometry poses (odom frame, unwrapped yaw) for interpolation at arbitrary stamps.
 
-    def __init__(self, max_len: int = 400) -> None:
+    A restarted odometry driver starts its integrated pose again at zero (and its sequence numbers at
+    one): that jump is not motion. The track notices it (sequence going back, or a step faster than
+    ``max_speed_mps`` plus ``max_step_m``) and re-anchors, so the odom frame stays continuous and the
+    robot is taken to have stood still across the gap.
+    """
+
+    def __init__(self, max_len: int = 400, max_speed_mps: float = 3.0, max_step_m: float = 0.5) -> None:
         self._stamps: deque[int] = deque(maxlen=max_len)
         self._poses: deque[tuple[float, float, float]] = deque(maxlen=max_len)
+        self.max_speed_mps = max_speed_mps
+        self.max_step_m = max_step_m
+        self._anchor = np.zeros(3)  # driver pose -> track pose: track = anchor (+) driver
+        self._last_raw: tuple[float, float, float] | None = None
+        self._last_seq = 0
+        self.resets = 0
 
     def add(self, msg: WheelOdometry) -> None:
         stamp = int(msg.header.stamp_ns)
         if self._stamps and stamp <= self._stamps[-1]:
             return  # stale or duplicate: odometry must move forward in time
-        yaw = float(msg.yaw_rad)
+        raw = (float(msg.x_m), float(msg.y_m), float(msg.yaw_rad))
+        seq = int(msg.header.seq)
+        if self._last_raw is not None and self._is_reset(raw, seq, stamp):
+            self.resets += 1
+            last = np.array(self._poses[-1])
+            c, s = math.cos(last[2] - raw[2]), math.sin(last[2] - raw[2])
+            self._anchor = np.array(
+                [last[0] - (c * raw[0] - s * raw[1]), last[1] - (s * raw[0] + c * raw[1]), last[2] - raw[2]]
+            )
+        self._last_raw, self._last_seq = raw, seq
+        ax, ay, ayaw = self._anchor
+        c, s = math.cos(ayaw), math.sin(ayaw)
+        x, y, yaw = ax + c * raw[0] - s * raw[1], ay + s * raw[0] + c * raw[1], ayaw + raw[2]
         if self._poses:
             yaw = self._poses[-1][2] + float(wrap_angle(yaw - self._poses[-1][2]))
         self._stamps.append(stamp)
-        self._poses.append((float(msg.x_m), float(msg.y_m), yaw))
+        self._poses.append((x, y, yaw))
+
+    def _is_reset(self, raw: tuple[float, float, float], seq: int, stamp: int) -> bool:
+        assert self._last_raw is not None
+        if 0 < seq < self._last_seq:
+            return True
+        dt = (stamp - self._stamps[-1]) * 1e-9
+        step = math.hypot(raw[0] - self._last_raw[0], raw[1] - self._last_raw[1])
+        return step > self.max_step_m + self.max_speed_mps * dt
 
     def __len__(self) -> int:
         return len(self._stamps)
