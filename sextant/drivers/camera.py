@@ -12,6 +12,14 @@ backend's unit (V4L2: 100 µs steps, so 100 is 10 ms); ``"auto"`` switches it on
 whatever the camera has. The values written to ``CAP_PROP_AUTO_EXPOSURE`` are V4L2's menu values
 (1 manual, 3 aperture priority), which is what OpenCV's V4L2 backend passes through.
 
+``camera_exposure`` commands (``CameraExposure``: seconds and an analogue gain factor, from the docking
+core's metering on the marker) are applied as the simulated camera applies them: auto exposure off,
+``CAP_PROP_EXPOSURE`` = seconds / ``exposure_unit_s``, ``CAP_PROP_GAIN`` mapped linearly from the
+factor (1 … ``gain_max_factor``) onto the device's range (``gain_min`` … ``gain_max``); 0 s hands the
+exposure back to the camera's auto exposure. Frames then say how they were exposed (``exposure_s``,
+``gain``), which the metering scales from. A command the device refuses is logged and counted, and
+the frames keep saying what the device has.
+
 A camera that vanishes (USB unplugged, stream down, end of a file) makes ``read()`` fail; after
 ``max_read_failures`` failures in a row the driver releases it, raises an alert and reopens it with
 back-off. Frames are stamped when ``read()`` returns them; a real camera delivers at its own rate,
@@ -23,6 +31,7 @@ The encoding and settings are pure functions; :func:`run` is the process.
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,6 +39,7 @@ from typing import TYPE_CHECKING, Literal
 
 import cv2
 import numpy as np
+from google.protobuf.message import Message
 
 from sextant.drivers.device import DeviceEvents
 from sextant.drivers.link import Backoff
@@ -68,6 +78,13 @@ class CameraConfig:
     max_read_failures: int = 5
     reconnect_initial_s: float = 0.5
     reconnect_max_s: float = 10.0
+    exposure_unit_s: float = 0.0001
+    """Seconds per unit of ``CAP_PROP_EXPOSURE`` (V4L2's ``exposure_time_absolute``: 100 µs)."""
+    gain_min: float = 0.0
+    gain_max: float = 255.0
+    """The device's ``CAP_PROP_GAIN`` range (``v4l2-ctl --list-ctrls`` shows it; a C930 has 0-255)."""
+    gain_max_factor: float = 16.0
+    """Analogue gain factor at ``gain_max`` (``gain_min`` is a factor of 1)."""
 
     def source(self) -> int | str:
         """What ``cv2.VideoCapture`` opens: "2" in a TOML string is index 2, as ``cv2`` tools take it."""
@@ -90,6 +107,12 @@ class CameraConfig:
             raise ValueError("max_read_failures: must be at least 1")
         if not 0 < self.reconnect_initial_s <= self.reconnect_max_s:
             raise ValueError("reconnect_initial_s: must be positive and at most reconnect_max_s")
+        if self.exposure_unit_s <= 0:
+            raise ValueError("exposure_unit_s: must be positive")
+        if self.gain_max <= self.gain_min:
+            raise ValueError(f"gain_max: {self.gain_max} must exceed gain_min {self.gain_min}")
+        if self.gain_max_factor <= 1.0:
+            raise ValueError("gain_max_factor: must exceed 1")
 
 
 def capture_settings(config: CameraConfig) -> list[tuple[int, float]]:
@@ -113,6 +136,32 @@ def capture_settings(config: CameraConfig) -> list[tuple[int, float]]:
     if config.gain is not None:
         settings.append((cv2.CAP_PROP_GAIN, float(config.gain)))
     return settings
+
+
+def device_gain(factor: float, config: CameraConfig) -> float:
+    """The device's ``CAP_PROP_GAIN`` value for an analogue gain factor (clamped to its range)."""
+    fraction = (factor - 1.0) / (config.gain_max_factor - 1.0)
+    return config.gain_min + min(max(fraction, 0.0), 1.0) * (config.gain_max - config.gain_min)
+
+
+def gain_factor(value: float, config: CameraConfig) -> float:
+    """The analogue gain factor of a device ``CAP_PROP_GAIN`` value: the inverse of :func:`device_gain`."""
+    fraction = (value - config.gain_min) / (config.gain_max - config.gain_min)
+    return 1.0 + min(max(fraction, 0.0), 1.0) * (config.gain_max_factor - 1.0)
+
+
+def exposure_settings(exposure_s: float, gain: float, config: CameraConfig) -> list[tuple[int, float]]:
+    """The (property, value) pairs that apply a ``CameraExposure`` command, in order: auto exposure
+    off before the time is written (or the camera ignores it); 0 s turns auto exposure back on."""
+    if not (exposure_s >= 0.0 and gain > 0.0):  # also false for NaN
+        raise ValueError(f"camera_exposure: {exposure_s} s at gain {gain} is not an exposure")
+    if exposure_s == 0.0:
+        return [(cv2.CAP_PROP_AUTO_EXPOSURE, V4L2_AUTO_EXPOSURE["auto"])]
+    return [
+        (cv2.CAP_PROP_AUTO_EXPOSURE, V4L2_AUTO_EXPOSURE["manual"]),
+        (cv2.CAP_PROP_EXPOSURE, float(max(round(exposure_s / config.exposure_unit_s), 1))),
+        (cv2.CAP_PROP_GAIN, float(round(device_gain(gain, config)))),
+    ]
 
 
 def encode_frame(image: np.ndarray, config: CameraConfig, stamp_ns: int) -> CameraFrame:
@@ -143,7 +192,14 @@ class CameraGone(Exception):
     """The capture cannot be opened, or stopped delivering frames."""
 
 
-CAMERA_COUNTERS = {"frames": 0.0, "read_failures": 0.0, "encode_failures": 0.0, "fps_measured": 0.0}
+CAMERA_COUNTERS = {
+    "frames": 0.0,
+    "read_failures": 0.0,
+    "encode_failures": 0.0,
+    "fps_measured": 0.0,
+    "exposure_commands": 0.0,
+    "exposure_refused": 0.0,
+}
 
 
 class CameraDriver:
@@ -160,6 +216,58 @@ class CameraDriver:
         self.now_ns = now_ns
         self.counters = events.ctx.counters
         self.capture: cv2.VideoCapture | None = None
+        self.exposure: tuple[float, float] | None = None
+        """(seconds, gain factor) the frames were exposed with, when known (manual exposure)."""
+        self._pending: tuple[float, float] | None = None
+        self._lock = threading.Lock()
+
+    def on_exposure(self, _key: str, msg: Message) -> None:
+        """A ``camera_exposure`` command: checked now, applied by the capture loop before its next read
+        (the capture is not touched from the bus's thread)."""
+        exposure_s, gain = float(msg.exposure_s), float(msg.gain)
+        try:
+            exposure_settings(exposure_s, gain, self.config)
+        except ValueError as exc:
+            self.counters["exposure_refused"] += 1
+            log.warning("camera: %s", exc)
+            return
+        with self._lock:
+            self._pending = (exposure_s, gain)
+
+    def apply_pending_exposure(self) -> None:
+        with self._lock:
+            pending, self._pending = self._pending, None
+        if pending is None or self.capture is None:
+            return
+        self.counters["exposure_commands"] += 1
+        settings = exposure_settings(*pending, self.config)
+        refused = [prop for prop, value in settings if not self.capture.set(prop, value)]
+        if refused:
+            self.counters["exposure_refused"] += 1
+            log.warning(
+                "camera: exposure %.1f ms at gain %.2f refused by %s (properties %s)",
+                pending[0] * 1e3,
+                pending[1],
+                describe(self.config),
+                ", ".join(str(p) for p in refused),
+            )
+            return
+        if pending[0] == 0.0:
+            self.exposure = None
+            return
+        self.exposure = self._read_back(*pending)
+
+    def _read_back(self, exposure_s: float, gain: float | None) -> tuple[float, float]:
+        """What the device holds now (it may round to its own steps); what was asked for where it
+        does not say."""
+        assert self.capture is not None
+        granted = self.capture.get(cv2.CAP_PROP_EXPOSURE)
+        held_gain = self.capture.get(cv2.CAP_PROP_GAIN)
+        if granted > 0:
+            exposure_s = granted * self.config.exposure_unit_s
+        if gain is None or held_gain > 0:
+            gain = gain_factor(held_gain, self.config)
+        return exposure_s, gain
 
     def open(self) -> str:
         cap = cv2.VideoCapture(self.config.source(), APIS[self.config.api])
@@ -169,6 +277,9 @@ class CameraDriver:
         for prop, value in capture_settings(self.config):
             cap.set(prop, value)
         self.capture = cap
+        self.exposure = None
+        if self.config.exposure_mode == "manual" and self.config.exposure is not None:
+            self.exposure = self._read_back(self.config.exposure * self.config.exposure_unit_s, None)
         granted = (
             cap.get(cv2.CAP_PROP_FRAME_WIDTH),
             cap.get(cv2.CAP_PROP_FRAME_HEIGHT),
@@ -187,6 +298,7 @@ class CameraDriver:
         next_due = time.monotonic()
         window: list[float] = []
         while not stop_is_set():
+            self.apply_pending_exposure()
             ok, image = self.capture.read()
             if not ok or image is None:
                 failures += 1
@@ -212,6 +324,8 @@ class CameraDriver:
             self.counters["encode_failures"] += 1
             log.warning("camera: %s", exc)
             return
+        if self.exposure is not None:
+            msg.exposure_s, msg.gain = self.exposure
         self.counters["frames"] += 1
         self.publish(msg)
 
@@ -231,6 +345,7 @@ def run(ctx: ServiceContext) -> None:
     config = ctx.table(CameraConfig)
     events = DeviceEvents(ctx, "camera", CAMERA_COUNTERS)
     driver = CameraDriver(config, events, lambda msg: ctx.bus.publish("camera", msg), ctx.now_ns)
+    ctx.bus.subscribe_stream("camera_exposure", driver.on_exposure)
     retry = Backoff(config.reconnect_initial_s, config.reconnect_max_s)
     try:
         while not ctx.stop.is_set():

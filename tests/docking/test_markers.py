@@ -65,7 +65,10 @@ def test_the_legacy_estimate_is_kept_for_comparison() -> None:
     estimator = MarkerPoseEstimator(MarkerDetectorConfig(), camera.intrinsics)
     image = camera.render(d_to_world(Pose2(1.6, 0.0, math.pi)))
     legacy, ippe = estimator.detect(image, "legacy"), estimator.detect(image)
-    assert legacy and ippe and legacy[0].alternative is None and ippe[0].alternative is not None
+    corners_only = MarkerPoseEstimator(MarkerDetectorConfig(edge_yaw=False), camera.intrinsics).detect(image)
+    assert legacy and ippe and corners_only and legacy[0].alternative is None
+    assert corners_only[0].alternative is not None, "IPPE's two solutions, without the edge yaw"
+    assert ippe[0].alternative is None, "the edge yaw has chosen between IPPE's solutions"
     assert abs(legacy[0].pose.camera_from_marker.x_m - ippe[0].pose.camera_from_marker.x_m) < 0.05
 
 

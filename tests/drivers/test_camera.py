@@ -12,6 +12,8 @@ import numpy as np
 import pytest
 
 from sextant.drivers import camera
+from sextant.schemas import Header
+from sextant.schemas.control_pb2 import CameraExposure
 from sextant.services.bus.config import ConfigError, from_table
 from tests.drivers.harness import launch_driver, observer
 
@@ -96,7 +98,10 @@ def test_driver_waits_for_the_camera_publishes_frames_and_reopens_it(procs, writ
         assert all(min(abs(level - lv) for lv in LEVELS) <= 3 for level in levels), levels
         assert levels == sorted(levels)  # frames in order
         stamps = [m.header.stamp_ns for m in frames]
-        assert all(b - a > 5e6 for a, b in itertools.pairwise(stamps)), "not paced at fps"
+        # Paced at 50 FPS on average (one late frame may be followed by a quick one under load);
+        # a file read as fast as it decodes would come a millisecond apart.
+        intervals = [b - a for a, b in itertools.pairwise(stamps)]
+        assert sum(intervals) / len(intervals) > 15e6, intervals
 
         # The "camera" goes: at the end of the file reads fail, and it cannot be opened again.
         os.replace(video, tmp_path / "away.avi")
@@ -105,3 +110,56 @@ def test_driver_waits_for_the_camera_publishes_frames_and_reopens_it(procs, writ
         obs.wait_alert("camera.back", timeout_s=15, count=2)
         obs.wait_count("camera", len(obs.messages("camera")) + 5)
         obs.wait_health(lambda h: h["frames"] >= 15, 10, "the frame counter", "camera")
+
+
+def test_exposure_commands_map_onto_v4l2_exposure_and_gain():
+    config = from_table(camera.CameraConfig, {"gain_min": 0, "gain_max": 255, "gain_max_factor": 16.0}, "t")
+    assert camera.exposure_settings(0.010, 1.0, config) == [
+        (cv2.CAP_PROP_AUTO_EXPOSURE, 1.0),
+        (cv2.CAP_PROP_EXPOSURE, 100.0),  # V4L2's 100 µs steps
+        (cv2.CAP_PROP_GAIN, 0.0),
+    ]
+    assert camera.exposure_settings(0.0, 1.0, config) == [(cv2.CAP_PROP_AUTO_EXPOSURE, 3.0)]
+    settings = dict(camera.exposure_settings(0.00004, 16.0, config))
+    assert settings[cv2.CAP_PROP_EXPOSURE] == 1.0 and settings[cv2.CAP_PROP_GAIN] == 255.0
+    for factor in (1.0, 2.5, 7.0, 16.0):
+        assert camera.gain_factor(camera.device_gain(factor, config), config) == pytest.approx(factor)
+    assert camera.device_gain(100.0, config) == 255.0 and camera.device_gain(0.5, config) == 0.0
+    for exposure_s, gain in ((-0.01, 1.0), (0.01, 0.0), (float("nan"), 1.0)):
+        with pytest.raises(ValueError, match=r"camera_exposure: .* is not an exposure"):
+            camera.exposure_settings(exposure_s, gain, config)
+    with pytest.raises(ConfigError, match=r"gain_max: 10\.0 must exceed gain_min 10\.0"):
+        from_table(camera.CameraConfig, {"gain_min": 10, "gain_max": 10}, "x.toml [camera]")
+
+
+def test_driver_takes_exposure_commands_and_says_when_the_device_refuses(
+    procs, write_config, bus_port, tmp_path
+):
+    """A video file goes through the same capture path as a camera but has no exposure control: the
+    command is received, tried on the capture, refused, logged and counted; frames do not claim it."""
+    video = tmp_path / "camera.avi"
+    write_video(video)
+    config = write_config(f'[camera]\ndevice = "{video}"\nfps = 25.0\n')
+    with observer(bus_port) as obs:
+        out = launch_driver(procs, "camera", config)
+        obs.wait_count("camera", 3, timeout_s=20)
+        obs.bus.publish("camera_exposure", CameraExposure(header=Header(), exposure_s=-1.0, gain=1.0), "r1")
+        out.wait_line("camera_exposure: -1.0 s at gain 1.0 is not an exposure")
+        command = CameraExposure(header=Header(), exposure_s=0.008, gain=2.0)
+        obs.bus.publish("camera_exposure", command, "r1")
+        out.wait_line("camera: exposure 8.0 ms at gain 2.00 refused by camera")
+        obs.wait_health(lambda h: h["exposure_refused"] >= 2 and h["exposure_commands"] >= 1, 10, "refusals")
+        assert all(m.exposure_s == 0.0 for m in obs.messages("camera"))
+
+
+@pytest.mark.skipif(not Path("/dev/video0").exists(), reason="needs a V4L2 camera at /dev/video0")
+def test_a_v4l2_camera_takes_the_commanded_exposure():
+    config = from_table(camera.CameraConfig, {"device": "/dev/video0", "api": "v4l2"}, "t")
+    cap = cv2.VideoCapture(config.source(), camera.APIS[config.api])
+    try:
+        assert cap.isOpened()
+        for prop, value in camera.exposure_settings(0.010, 2.0, config):
+            assert cap.set(prop, value), prop
+        assert cap.get(cv2.CAP_PROP_EXPOSURE) == pytest.approx(100.0, abs=2.0)
+    finally:
+        cap.release()

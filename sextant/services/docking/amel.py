@@ -150,10 +150,11 @@ class PoseFilterConfig:
     gyro_noise_radps_per_sqrt_hz: float = 0.0005
     gyro_bias_walk_radps_per_sqrt_s: float = 2e-5
     initial_bias_std_radps: float = 0.005
-    heading_walk_rad_per_sqrt_s: float = 0.0
-    """Forgetting of the heading relative to the marker, beyond the gyro's own noise, so that near views
-    could outweigh the far ones of the start. Off: on the tuning seeds it did not help (0.003 rad/√s left
-    the arrival no better, once worse), since the near views carry pose-dependent biases of their own."""
+    heading_walk_rad_per_sqrt_s: float = 0.003
+    """Forgetting of the heading relative to the marker, beyond the gyro's own noise, so that the near
+    views outweigh the far ones of the start. With IPPE's yaw it did not help (the near views carried
+    the two-fold ambiguity's bias); with the edge directions' yaw 0.003 rad/√s brought the arrival 1-2 mm
+    closer on each of three tuning seeds (101, 103, 104)."""
     range_bias_fraction: float = 0.005
     """Systematic range error of the marker after the edge fit (clipped whites, a few tenths of a %)."""
     lateral_bias_fraction: float = 0.001

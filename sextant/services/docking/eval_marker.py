@@ -8,8 +8,13 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from dataclasses import asdict
 
+from sextant.drivers.sim.camera import MATERIALS as SURFACES
+from sextant.drivers.sim.camera import ImagingConfig, lighting_for_lux
+from sextant.eval.rf import git_commit
 from sextant.services.docking.evaluation import recognition_rate
+from sextant.services.docking.markers import MarkerDetectorConfig
 
 HELP = "marker recognition rate at 2 m per margin, material and lux (seed 003 Fig. 10; simulated sensor)"
 MARGINS_M = (0.015, 0.02, 0.025, 0.03)
@@ -47,6 +52,13 @@ def run(args: argparse.Namespace) -> int:
             "distance_m": 2.0,
             "frames": args.frames,
             "seed": args.seed,
+            "git_commit": git_commit(),
+            "git_dirty": "not checked (uncommitted changes are possible)",
+            "imaging": asdict(ImagingConfig()),
+            "materials": {name: asdict(SURFACES[name]) for name in MATERIALS},
+            "lighting": {str(lux): asdict(lighting_for_lux(lux)) for lux in LUX},
+            "detector": asdict(MarkerDetectorConfig()),
+            "exposure": "the camera's auto exposure on the whole frame (no metering on the marker)",
             "wall_time_s": round(time.time() - t0, 1),
         },
     }

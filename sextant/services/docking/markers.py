@@ -5,7 +5,10 @@ families included (``DICT_APRILTAG_16h5`` … ``DICT_APRILTAG_36h11``). Pose com
 ``cv2.solvePnPGeneric`` with ``SOLVEPNP_IPPE_SQUARE``, which returns both solutions of the planar
 ambiguity with their reprojection errors, so a tracker may pick the one that agrees with its prediction.
 The seed's estimate (OpenCV 4.5 ``estimatePoseSingleMarkers``: ``solvePnP`` with the default iterative
-method on unrefined corners) is kept as ``legacy`` for side-by-side comparison.
+method on unrefined corners) is kept as ``legacy`` for side-by-side comparison. With the edge refit,
+the planar yaw is taken from the directions of the marker's horizontal edges instead of from IPPE
+(:func:`yaw_from_edges`): at the docking goal IPPE's two solutions lie a few degrees apart with
+reprojection errors a hundredth of a pixel apart, and the edges' directions decide between them.
 
 Frames: the camera optical frame (x right, y down, z forward); the marker frame of ArUco (x right, y up,
 z out towards the viewer). In the plane, the camera frame ``C`` has x forward, y left; the marker frame
@@ -50,6 +53,14 @@ class MarkerDetectorConfig:
     """OpenCV's refinement of the detected corners (the starting point of ``edge_refinement``)."""
     edge_refinement: bool = True
     """Refit the corners from the four edges in linear light (:mod:`.edges`); off for the legacy method."""
+    edge_yaw: bool = True
+    """With the edge refit: take the planar yaw from the directions of the marker's horizontal edges
+    (:func:`yaw_from_edges`) and of IPPE's two solutions the one nearer that yaw. At the goal it is
+    3x less noisy than IPPE's yaw and has no two-fold ambiguity; IPPE's choice between its two
+    solutions, a few degrees apart there, set the arrival yaw apart in two groups."""
+    reprojection_ok_px: float = 0.1
+    """Corner reprojection error of a clean frame; beyond it (a shadow's penumbra bends the edges)
+    the edge yaw's standard deviation is scaled up in proportion."""
     transfer: str = "srgb"
     """The camera's output encoding, undone before the edge fit: ``srgb`` (web cameras) or ``linear``."""
     pose_method: str = "ippe_square"
@@ -74,6 +85,8 @@ class MarkerDetectorConfig:
             raise ValueError("pixel_noise_px: must be positive")
         if self.min_marker_distance_rate < 0.0:
             raise ValueError("min_marker_distance_rate: must be >= 0")
+        if self.reprojection_ok_px <= 0.0:
+            raise ValueError("reprojection_ok_px: must be positive")
         if self.pose_method not in POSE_METHODS:
             raise ValueError(f"pose_method: one of {', '.join(POSE_METHODS)}")
         probe = cv2.aruco.DetectorParameters()
@@ -190,19 +203,28 @@ class MarkerPoseEstimator:
                 continue  # the same marker found twice (its nested contours), the first is kept
             seen.add(int(marker_id))
             corners_px, corner_std_px = np.asarray(c, float).reshape(4, 2) + np.array([x0, y0]), None
+            edge_yaw = None
             if refine:
                 edges = refine_corners(image, self.config.transfer, corners_px, self._cells, self._k, self._d)
                 if edges is not None:
                     corners_px, corner_std_px = edges.corners_px, edges.corner_std_px
-            obs = self.estimate(corners_px, int(marker_id), method, corner_std_px)
+                    if self.config.edge_yaw:
+                        edge_yaw = yaw_from_edges(edges.lines, edges.angle_std_rad)
+            obs = self.estimate(corners_px, int(marker_id), method, corner_std_px, edge_yaw)
             if obs is not None:
                 out.append(obs)
         return sorted(out, key=lambda o: o.pose.reprojection_px)
 
     def estimate(
-        self, corners_px: np.ndarray, marker_id: int, method: str, corner_std_px: float | None = None
+        self,
+        corners_px: np.ndarray,
+        marker_id: int,
+        method: str,
+        corner_std_px: float | None = None,
+        edge_yaw: tuple[float, float] | None = None,
     ) -> MarkerObservation | None:
-        """Pose from four corners; ``corner_std_px``: their noise if known (the edge fit's scatter)."""
+        """Pose from four corners; ``corner_std_px``: their noise if known (the edge fit's scatter);
+        ``edge_yaw``: (yaw, std) from the edges' directions, which then replaces IPPE's yaw."""
         noise_px = max(self.config.pixel_noise_px, corner_std_px or 0.0)
         if method == "legacy":
             ok, rvec, tvec = cv2.solvePnP(self._object_m, corners_px, self._k, self._d)
@@ -216,7 +238,20 @@ class MarkerPoseEstimator:
         if n == 0:
             return None
         poses = [self._pose(rvecs[i], tvecs[i], corners_px, noise_px, float(errors[i][0])) for i in range(n)]
+        if edge_yaw is not None and method == "ippe_square":
+            best = min(poses, key=lambda p: yaw_distance_rad(p.camera_from_marker.yaw_rad, edge_yaw[0]))
+            return MarkerObservation(marker_id, corners_px, self._with_yaw(best, *edge_yaw), None)
         return MarkerObservation(marker_id, corners_px, poses[0], poses[1] if n > 1 else None)
+
+    def _with_yaw(self, pose: PlanarPose, yaw_rad: float, yaw_std_rad: float) -> PlanarPose:
+        """``pose`` with the edge directions' yaw; its uncertainty scaled up when the corners fit the
+        square worse than a clean frame's do. The translation keeps IPPE's."""
+        std = yaw_std_rad * max(1.0, pose.reprojection_px / self.config.reprojection_ok_px)
+        cov = pose.planar_cov.copy()
+        cov[2, :] = cov[:, 2] = 0.0
+        cov[2, 2] = std**2
+        planar = Pose2(pose.camera_from_marker.x_m, pose.camera_from_marker.y_m, yaw_rad)
+        return PlanarPose(pose.rvec, pose.tvec_m, pose.reprojection_px, planar, std, cov)
 
     def _pose(
         self,
@@ -295,3 +330,39 @@ def observation_json(obs: MarkerObservation) -> dict:
         "pose": pose(obs.pose),
         "alternative": pose(obs.alternative) if obs.alternative is not None else None,
     }
+
+
+def yaw_from_edges(lines: np.ndarray, angle_std_rad: np.ndarray) -> tuple[float, float]:
+    """The marker's planar yaw (as :func:`planar_from_rt` defines it) from the directions of its top
+    and bottom edges, and its first-order standard deviation.
+
+    ``lines``: the four sides (top, right, bottom, left) in normalised undistorted coordinates
+    (:class:`~.edges.EdgeCorners`). The plane through the camera centre and an image line contains
+    the edge in space, so the horizontal edges' direction is the cross product of their two planes'
+    normals: no distance, no side lengths, and no two-fold ambiguity as IPPE's square has. An offset of
+    an edge (a light gradient across it moves it sideways) does not turn it, so this yaw is free of
+    the biases that move the corners."""
+    corners = [_meet(lines[i - 1], lines[i]) for i in range(4)]
+    points = [0.5 * (corners[0] + corners[1]), 0.5 * (corners[2] + corners[3])]
+    angles = [math.atan2(-lines[i][0], lines[i][1]) for i in (0, 2)]
+
+    def yaw(top_rad: float, bottom_rad: float) -> float:
+        normals = []
+        for p, phi in zip(points, (top_rad, bottom_rad), strict=True):
+            n = np.array([-math.sin(phi), math.cos(phi)])
+            normals.append(np.array([n[0], n[1], -float(n @ p)]))
+        d = np.cross(normals[0], normals[1])
+        if d[0] < 0.0:
+            d = -d  # the marker's x axis points to the image's right
+        return math.atan2(-d[2], -d[0])
+
+    y0 = yaw(*angles)
+    step = 1e-6
+    gt = float(wrap_angle(yaw(angles[0] + step, angles[1]) - y0)) / step
+    gb = float(wrap_angle(yaw(angles[0], angles[1] + step) - y0)) / step
+    std = math.hypot(gt * float(angle_std_rad[0]), gb * float(angle_std_rad[2]))
+    return y0, std
+
+
+def _meet(l1: np.ndarray, l2: np.ndarray) -> np.ndarray:
+    return np.linalg.solve(np.array([l1[:2], l2[:2]]), np.array([l1[2], l2[2]]))
