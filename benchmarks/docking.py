@@ -27,7 +27,7 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 from sextant.drivers.sim.camera import DockingCamera, DockingSceneConfig, lighting_for_lux  # noqa: E402
-from sextant.eval.rf import git_commit  # noqa: E402
+from sextant.paths import git_commit  # noqa: E402
 from sextant.schemas import Header, Imu, WheelOdometry  # noqa: E402
 from sextant.services.docking.core import DockingConfig, DockingCore, Phase  # noqa: E402
 from sextant.services.docking.simulation import d_to_world  # noqa: E402

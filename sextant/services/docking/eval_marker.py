@@ -12,7 +12,7 @@ from dataclasses import asdict
 
 from sextant.drivers.sim.camera import MATERIALS as SURFACES
 from sextant.drivers.sim.camera import ImagingConfig, lighting_for_lux
-from sextant.eval.rf import git_commit
+from sextant.paths import git_commit
 from sextant.services.docking.evaluation import recognition_rate
 from sextant.services.docking.markers import MarkerDetectorConfig
 

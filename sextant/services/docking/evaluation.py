@@ -21,7 +21,7 @@ import numpy as np
 from sextant.drivers.sim.camera import DockingCamera, DockingSceneConfig, MarkerConfig, lighting_for_lux
 from sextant.drivers.sim.inertial import ImuConfig
 from sextant.errors import CommandError
-from sextant.eval.rf import git_commit
+from sextant.paths import git_commit
 from sextant.services.docking.core import DockingConfig
 from sextant.services.docking.markers import MarkerDetectorConfig, MarkerPoseEstimator
 from sextant.services.docking.simulation import DOCKING_ROBOT, Scenario, d_to_world, run_docking
