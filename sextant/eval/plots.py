@@ -40,3 +40,51 @@ def write_histograms(path: Path, errors_mm: np.ndarray, label: str) -> None:
     ]
     path.parent.mkdir(parents=True, exist_ok=True)
     cv2.imwrite(str(path), np.hstack(panels))
+
+
+Series = tuple[np.ndarray, tuple[int, int, int], str]
+"""(n, 2) points, BGR colour, "line" or "dots"; NaN rows are gaps."""
+
+
+def xy_panel(
+    series: list[Series], title: str, xlabel: str, ylabel: str, w: int = 420, h: int = 320
+) -> np.ndarray:
+    """One panel of lines and dots on shared, padded axes, labelled with their ranges."""
+    img = np.full((h, w, 3), 255, np.uint8)
+    pts = [s[0][np.isfinite(s[0]).all(axis=1)] for s in series]
+    allp = np.vstack([p for p in pts if len(p)] or [np.zeros((1, 2))])
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    pad = np.maximum((hi - lo) * 0.05, 1e-9)
+    lo, hi = lo - pad, hi + pad
+    m = MARGIN
+
+    def px(p: np.ndarray) -> np.ndarray:
+        u = m + (p[:, 0] - lo[0]) / (hi[0] - lo[0]) * (w - 2 * m)
+        v = h - m - (p[:, 1] - lo[1]) / (hi[1] - lo[1]) * (h - 2 * m)
+        return np.stack([u, v], axis=1).round().astype(np.int32)
+
+    for (points, colour, style), finite in zip(series, pts, strict=True):
+        if style == "dots":
+            for u, v in px(finite):
+                cv2.circle(img, (int(u), int(v)), 2, colour, -1, cv2.LINE_AA)
+            continue
+        ok = np.isfinite(points).all(axis=1)
+        breaks = np.flatnonzero(np.diff(ok.astype(int)) != 0) + 1
+        for run in np.split(np.arange(len(points)), breaks):
+            if len(run) > 1 and ok[run[0]]:
+                cv2.polylines(img, [px(points[run])], False, colour, 1, cv2.LINE_AA)
+    cv2.rectangle(img, (m, m), (w - m, h - m), (0, 0, 0), 1)
+    font, k = cv2.FONT_HERSHEY_SIMPLEX, (0, 0, 0)
+    cv2.putText(img, title, (m, 22), font, 0.45, k, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{xlabel} {lo[0]:.3g} .. {hi[0]:.3g}", (m, h - m + 18), font, 0.38, k, 1, cv2.LINE_AA)
+    cv2.putText(img, f"{ylabel} {lo[1]:.3g} .. {hi[1]:.3g}", (m, h - m + 32), font, 0.38, k, 1, cv2.LINE_AA)
+    return img
+
+
+def write_panels(path: Path, panels: list[np.ndarray], columns: int = 2) -> None:
+    """Panels of equal size in a grid, written as one PNG."""
+    blank = np.full_like(panels[0], 255)
+    rows = [panels[i : i + columns] for i in range(0, len(panels), columns)]
+    rows = [r + [blank] * (columns - len(r)) for r in rows]
+    path.parent.mkdir(parents=True, exist_ok=True)
+    cv2.imwrite(str(path), np.vstack([np.hstack(r) for r in rows]))

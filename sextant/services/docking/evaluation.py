@@ -15,12 +15,14 @@ import math
 import time
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import asdict
+from pathlib import Path
 
 import numpy as np
 
 from sextant.drivers.sim.camera import DockingCamera, DockingSceneConfig, MarkerConfig, lighting_for_lux
 from sextant.drivers.sim.inertial import ImuConfig
 from sextant.errors import CommandError
+from sextant.eval import plots
 from sextant.paths import git_commit
 from sextant.services.docking.core import DockingConfig
 from sextant.services.docking.markers import MarkerDetectorConfig, MarkerPoseEstimator
@@ -46,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=",".join(VARIANTS),
         help=f"comma-separated of {', '.join(VARIANTS)} (default: all, side by side)",
     )
-    parser.add_argument("--json", help="write the metrics here")
+    parser.add_argument("--json", help="write the metrics here (and <stem>-<variant>.png: Figures 13-16)")
 
 
 def scenarios(runs: int, seed: int) -> list[Scenario]:
@@ -79,7 +81,47 @@ def _one(args: tuple[Scenario, str, str]) -> dict:
         "lateral_mm": round(r.lateral_mm, 2),
         "yaw_deg": round(r.yaw_deg, 3),
         "success": bool(r.success),
+        "_trace": _trace(r),
     }
+
+
+def _trace(r) -> list[list[float]]:
+    """Per frame: time (s), raw and fused marker pose in the camera frame, robot pose in the marker's."""
+    t0 = min((f.stamp_ns for f in r.core.trace), default=0)
+    nan3 = [math.nan] * 3
+
+    def xyy(p: Pose2 | None) -> list[float]:
+        return [p.x_m, p.y_m, p.yaw_rad] if p is not None else nan3
+
+    return [
+        [(f.stamp_ns - t0) / 1e9, *xyy(f.raw_camera_from_marker), *xyy(f.fused_camera_from_marker),
+         *xyy(f.robot_in_marker)]
+        for f in r.core.trace
+    ]  # fmt: skip
+
+
+def write_plots(path: Path, rows: list[dict]) -> None:
+    """The seed's Figures 13-16 for one variant: raw vs fused in the camera frame, the robot's path in
+    the marker frame, yaw raw vs fused over time, and the arrival errors."""
+    grey, blue, red = (170, 170, 170), (180, 110, 40), (40, 40, 200)
+    cam, path_xy, yaw_t, yaw_f = [], [], [], []
+    for row in rows:
+        tr = np.array(row["_trace"], float).reshape(-1, 10)
+        cam += [(tr[:, [1, 2]], grey, "dots"), (tr[:, [4, 5]], blue, "line")]
+        path_xy.append((tr[:, [7, 8]], blue, "line"))
+        off = (np.degrees(tr[:, [3, 6]]) + 360.0) % 360.0 - 180.0  # the marker faces the camera: 180 deg
+        yaw_t += [(np.c_[tr[:, 0], off[:, 0]], grey, "dots")]
+        yaw_f += [(np.c_[tr[:, 0], off[:, 1]], blue, "line")]
+    arrived = np.array([[r["lateral_mm"], r["yaw_deg"]] for r in rows if r["outcome"] == "arrived"])
+    plots.write_panels(
+        path,
+        [
+            plots.xy_panel(cam, "marker in the camera frame: raw (grey) vs fused", "x m", "y m"),
+            plots.xy_panel(path_xy, "robot in the marker frame", "x m", "y m"),
+            plots.xy_panel(yaw_t + yaw_f, "marker yaw - 180 deg: raw (grey) vs fused", "t s", "deg"),
+            plots.xy_panel([(arrived.reshape(-1, 2), red, "dots")], "arrival", "lateral mm", "yaw deg"),
+        ],
+    )
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -116,6 +158,10 @@ def run(args: argparse.Namespace) -> int:
     with ProcessPoolExecutor(args.workers) as pool:
         for name, (fusion, method) in variants.items():
             rows = list(pool.map(_one, [(s, fusion, method) for s in cases]))
+            if args.json:
+                write_plots(Path(args.json).with_name(f"{Path(args.json).stem}-{name}.png"), rows)
+            for row in rows:
+                del row["_trace"]
             result[name] = summarise(rows)
     result.update(
         {
