@@ -19,7 +19,12 @@ def test_regenerating_the_schemas_changes_nothing(tmp_path: Path):
 
 
 def test_every_top_level_message_starts_with_header_and_package_is_v1():
-    sub_messages = {"sextant.v1.Header", "sextant.v1.Point3", "sextant.v1.WifiObservation"}
+    sub_messages = {
+        "sextant.v1.Header",
+        "sextant.v1.Point3",
+        "sextant.v1.WifiObservation",
+        "sextant.v1.PoseHypothesis",
+    }
     for name, cls in schemas.MESSAGE_TYPES.items():
         assert name.startswith("sextant.v1.")
         if name in sub_messages:

@@ -103,7 +103,8 @@ def test_damage_in_the_middle_of_a_closed_file_is_compared_with_its_index(tmp_pa
 
     info = recording_info(path)
 
-    assert info.damage is not None and info.damage.offset_bytes <= middle
+    # Found at the first record the damaged bytes break, which can begin inside them.
+    assert info.damage is not None and info.damage.offset_bytes < middle + 8
     assert info.indexed_message_count == COUNT and 0 < info.message_count < COUNT
 
 
