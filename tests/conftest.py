@@ -100,3 +100,22 @@ def read_line_with(proc: subprocess.Popen[str], needle: str, timeout_s: float) -
         if not line and proc.poll() is not None:
             break
     raise AssertionError(f"process {proc.args} never printed {needle!r}")
+
+
+@pytest.fixture
+def browser(tmp_path: Path) -> Iterator[object]:
+    """A headless Chromium driven over chromedriver (``tests/mission/test_ui_browser.WebDriver``)."""
+    from tests.mission.test_ui_browser import CHROMEDRIVER, WebDriver, _up
+
+    port = free_port()
+    proc = subprocess.Popen(
+        [str(CHROMEDRIVER), f"--port={port}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
+    try:
+        wait_for(lambda: _up(f"http://127.0.0.1:{port}/status"), 20, "chromedriver")
+        driver = WebDriver(port, tmp_path / "chrome")
+        yield driver
+        driver.quit()
+    finally:
+        proc.terminate()
+        proc.wait(10)

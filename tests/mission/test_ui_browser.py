@@ -8,7 +8,6 @@ from __future__ import annotations
 import json
 import math
 import shutil
-import subprocess
 import threading
 import time
 import urllib.error
@@ -97,22 +96,6 @@ class WebDriver:
 
     def quit(self) -> None:
         self.s("DELETE", "")
-
-
-@pytest.fixture
-def browser(tmp_path: Path):
-    port = free_port()
-    proc = subprocess.Popen(
-        [CHROMEDRIVER, f"--port={port}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
-    )
-    try:
-        wait_for(lambda: _up(f"http://127.0.0.1:{port}/status"), 20, "chromedriver")
-        driver = WebDriver(port, tmp_path / "chrome")
-        yield driver
-        driver.quit()
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 def _up(url: str) -> bool:

@@ -5,10 +5,8 @@ an arrow or a list row sending a normal initial pose at that hypothesis; a viewe
 
 from __future__ import annotations
 
-import subprocess
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -19,28 +17,13 @@ from sextant.services.bus.session import Bus, BusConfig
 from sextant.services.ui import accounts as acc
 from sextant.world.mission import MissionPoint, write_mission
 from tests.conftest import free_port, read_line_with, wait_for
-from tests.mission.test_ui_browser import CHROMEDRIVER, CHROMIUM, WebDriver, _click_map, _pixel, _up
+from tests.mission.test_ui_browser import CHROMEDRIVER, CHROMIUM, WebDriver, _click_map, _pixel
 
 pytestmark = pytest.mark.skipif(
     not (CHROMEDRIVER and CHROMIUM), reason="chromium + chromium-driver not installed"
 )
 PASSWORD = "aisle-7-at-dawn"
 HYPOTHESES = [(4.0, 3.0, 0.0, 0.93), (14.0, 3.0, 0.0, 0.92), (9.0, 6.0, 3.1, 0.7)]
-
-
-@pytest.fixture
-def browser(tmp_path: Path) -> Iterator[WebDriver]:
-    port = free_port()
-    proc = subprocess.Popen([str(CHROMEDRIVER), f"--port={port}"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    try:
-        wait_for(lambda: _up(f"http://127.0.0.1:{port}/status"), 20, "chromedriver")
-        driver = WebDriver(port, tmp_path / "chrome")
-        yield driver
-        driver.quit()
-    finally:
-        proc.terminate()
-        proc.wait(10)
 
 
 def _answer(chosen: int) -> GlobalInitResult:
