@@ -41,7 +41,42 @@ def build_parser(argv: list[str] | None = None) -> argparse.ArgumentParser:
     chosen = COMMANDS.get(words[0]) if words else None
     for name in [chosen] if chosen else dict.fromkeys(COMMANDS.values()):
         importlib.import_module(name).register(sub)
+    _describe(parser)
     return parser
+
+
+def _describe(parser: argparse.ArgumentParser) -> None:
+    """A command's ``--help`` opens with what it does: its one-line help, unless it has a description."""
+    for action in (a for a in parser._actions if isinstance(a, argparse._SubParsersAction)):
+        helps = {choice.dest: choice.help or "" for choice in action._choices_actions}
+        for name, child in action.choices.items():
+            text = helps.get(name, "")
+            if child.description is None and text:
+                child.description = f"{text[0].upper()}{text[1:]}."
+            _describe(child)
+
+
+USER_ERRORS: dict[str, str] = {"sextant.world.map": "MapReadError"}
+"""Module → exception of a user's file that is not a :class:`CommandError` (a DXF that cannot be used),
+printed like one. Looked up only in modules the command imported: the command line imports none of them."""
+
+
+def _is_user_error(exc: Exception) -> bool:
+    for module, name in USER_ERRORS.items():
+        cls = getattr(sys.modules.get(module), name, None)
+        if isinstance(cls, type) and isinstance(exc, cls):
+            return True
+    return False
+
+
+def _check_robot(args: argparse.Namespace) -> None:
+    """``--robot`` becomes a chunk of every key the process uses: refuse one Zenoh would refuse later."""
+    robot = getattr(args, "robot", None)
+    if isinstance(robot, str):
+        from sextant.services.bus.streams import robot_name_problem
+
+        if problem := robot_name_problem(robot):
+            raise CommandError(f"--robot {robot!r}: {problem}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,12 +86,18 @@ def main(argv: list[str] | None = None) -> int:
         format="%(asctime)s %(levelname)s %(name)s: %(message)s",
     )
     try:
+        _check_robot(args)
         return int(args.func(args) or 0)
     except (CommandError, ConfigError) as exc:
         print(f"sextant {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 130
+    except Exception as exc:
+        if not _is_user_error(exc):
+            raise
+        print(f"sextant {args.command}: error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -125,13 +125,23 @@ def issue(directory: Path, plan: CertPlan, allow_in_repository: bool = False) ->
     return cert, key
 
 
+def _host_files(name: str) -> list[tuple[str, int]]:
+    """The files a host gets (name, mode): the fleet CA's certificate and its own pair."""
+    return [(f"{CA_NAME}.pem", 0o644), (f"{name}.pem", 0o644), (f"{name}.key", 0o600)]
+
+
+def check_host_pki(source: Path, name: str) -> None:
+    """Refuse a ``source`` that lacks ``ca.pem`` or ``<name>``'s pair, naming what is missing."""
+    missing = [n for n, _ in _host_files(name) if not (source / n).is_file()]
+    if missing:
+        raise CommandError(f"{source}: missing {', '.join(missing)} (run `sextant certs` for {name!r})")
+
+
 def copy_host_pki(source: Path, name: str, target: Path, owner: tuple[int, int] | None = None) -> list[Path]:
     """Copy ``ca.pem`` and ``<name>``'s pair (not the CA key) from ``source`` to ``target``; ``owner``
     (uid, gid): the user the services run as, who must read the key (still mode 0600)."""
-    files = [(f"{CA_NAME}.pem", 0o644), (f"{name}.pem", 0o644), (f"{name}.key", 0o600)]
-    missing = [n for n, _ in files if not (source / n).exists()]
-    if missing:
-        raise CommandError(f"{source}: missing {', '.join(missing)} (run `sextant certs` for {name!r})")
+    files = _host_files(name)
+    check_host_pki(source, name)
     target.mkdir(parents=True, exist_ok=True)
     target.chmod(0o700)
     copied = []

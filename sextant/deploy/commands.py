@@ -20,6 +20,7 @@ from pathlib import Path
 from sextant.deploy import certs, fleet, mote, router, toml, units
 from sextant.errors import CommandError
 from sextant.services.bus.config import ConfigError, from_table
+from sextant.services.bus.shell import SERVICES
 
 log = logging.getLogger(__name__)
 DEFAULT_PKI = Path("~/.local/share/sextant/pki")
@@ -123,8 +124,51 @@ def _mote_table(args: argparse.Namespace) -> dict[str, list[str]] | None:
     return table
 
 
+def _check_host(args: argparse.Namespace, services: list[str]) -> None:
+    """What can be wrong with the command line, found before anything is written."""
+    if args.role == "base" and args.robot != fleet.BASE_CN:
+        raise CommandError(f"--robot {args.robot!r}: the base's identity is {fleet.BASE_CN!r}")
+    if args.role == "robot" and args.robot == fleet.BASE_CN:
+        raise CommandError(f"--robot {args.robot!r} is the base's identity: name the robot (or --role base)")
+    unknown = [s for s in services if s not in SERVICES] if services else ["(none given)"]
+    if unknown:
+        raise CommandError(f"--services: unknown {', '.join(unknown)}; known: {', '.join(sorted(SERVICES))}")
+    if args.pki is not None:
+        certs.check_host_pki(args.pki.expanduser(), args.robot)
+
+
+HIDDEN_FROM_UNITS = (Path("/home"), Path("/root"), Path("/run/user"))
+"""What the units' ``ProtectHome=yes`` hides from the services."""
+
+
+def _hidden_part(python: Path) -> str | None:
+    """Why the units could not run ``python`` (it or the Sextant it imports is under a home), or None."""
+    parts = [python.resolve()]
+    if python.absolute() == Path(sys.executable).absolute():  # this environment: its Sextant too
+        parts.append(Path(__file__).resolve().parent)
+    for part in parts:
+        hidden = next((h for h in HIDDEN_FROM_UNITS if part.is_relative_to(h)), None)
+        if hidden is not None:
+            return f"{part} is under {hidden}, which the units' ProtectHome=yes hides from the services"
+    return None
+
+
+def _check_python(args: argparse.Namespace, root: Path) -> None:
+    """A live install whose units could not start is refused; one under --root (an image) is warned of."""
+    problem = _hidden_part(args.python)
+    if problem is None:
+        return
+    text = (f"--python {args.python}: {problem}; install Sextant outside home directories "
+            "(deploy/README.md: /opt/sextant) and pass its interpreter")  # fmt: skip
+    if root.resolve() == Path("/"):
+        raise CommandError(text)
+    print(f"warning: {text}", file=sys.stderr)
+
+
 def cmd_install(args: argparse.Namespace) -> int:
     services = _split(args.services) if args.services else units.ROLE_SERVICES[args.role]
+    _check_host(args, services)
+    _check_python(args, args.root)
     mote_table = _mote_table(args)
     radio = _split(args.fallback_interface) if args.role == "base" else []
     plan = units.UnitPlan(args.role, services, python=args.python.absolute(), mote=mote_table is not None,
@@ -137,9 +181,7 @@ def cmd_install(args: argparse.Namespace) -> int:
         unit_files = units.units(plan)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
-    if args.role == "base" and args.robot != fleet.BASE_CN:
-        raise CommandError(f"--robot {args.robot!r}: the base's identity is {fleet.BASE_CN!r}")
-    root: Path = args.root
+    root: Path = args.root.absolute()  # systemd-sysusers and systemctl --root take it from another cwd
     unit_dir = root / units.UNIT_DIR
     unit_dir.mkdir(parents=True, exist_ok=True)
     for name, text in unit_files.items():

@@ -108,8 +108,9 @@ class FleetPlan:
             if not endpoint.startswith("tls/"):
                 raise ValueError(f"base_endpoints: {endpoint!r} is not a tls/ endpoint")
         for robot in self.robots:
-            if not robot or "/" in robot or "*" in robot or robot in (st.BASE, "@alive"):
-                raise ValueError(f"robots: {robot!r} is not a usable robot name")
+            problem = "the base's own name" if robot == st.BASE else st.robot_name_problem(robot)
+            if problem:
+                raise ValueError(f"robots: {robot!r} is not a usable robot name: {problem}")
 
 
 def tls_settings(pki: Pki, listen: bool) -> dict[str, Any]:

@@ -22,6 +22,10 @@ from sextant.services.bus.session import BusConfig
 
 log = logging.getLogger(__name__)
 
+TLS_FILE_KEYS = tuple(f"transport/link/tls/{name}" for name in
+                      ("root_ca_certificate", "listen_certificate", "listen_private_key",
+                       "connect_certificate", "connect_private_key"))  # fmt: skip
+"""Zenoh settings that name a file."""
 WATCHDOG_IDLE_S = 5.0
 """How often the router says it is alive when systemd's watchdog does not ask for more."""
 
@@ -53,8 +57,18 @@ def run_router(config: BusConfig, stop: threading.Event, fail_fast: bool = False
     log.info("router stopped")
 
 
+def check_tls_files(config: BusConfig, where: str) -> None:
+    """Zenoh would start without the certificate files its settings name, and fail each TLS link quietly."""
+    for key, value in config.zenoh.items():
+        if key.startswith(TLS_FILE_KEYS) and isinstance(value, str) and not Path(value).is_file():
+            raise ConfigError(
+                f"{where} {key!r}: {value} does not exist (`sextant deploy install --pki` copies it)"
+            )
+
+
 def main(config_path: Path, table: str = "router") -> int:
     config = load_router_config(config_path, table)
+    check_tls_files(config, f"{config_path} [{table}.zenoh]")
     stop = threading.Event()
     for sig in (signal.SIGTERM, signal.SIGINT):
         signal.signal(sig, lambda *_: stop.set())

@@ -198,3 +198,74 @@ def test_a_base_with_a_fallback_radio_gets_a_router_for_it(pki: Path, tmp_path: 
     assert radio.zenoh["low_pass_filter"][0]["interfaces"] == ["mote0"]
     assert radio.zenoh["access_control"] == main.zenoh["access_control"], "the same rules on the radio"
     assert radio.listen == ["tls/0.0.0.0:7449"] and radio.connect == ["tcp/127.0.0.1:7448"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--robot", "base"], "--robot 'base' is the base's identity"),
+        (["--robot", "r1/x"], "--robot 'r1/x': a robot name is letters, digits"),
+        (["--robot", "r1", "--services", "estimator,estimater"], "--services: unknown estimater; known: "),
+        (["--robot", "r1", "--pki", "no-such-pki"], "no-such-pki: missing ca.pem, r1.pem, r1.key"),
+    ],
+)
+def test_a_wrong_host_is_refused_before_anything_is_written(args: list[str], message: str, tmp_path: Path):
+    root = tmp_path / "root"
+    done = sextant("deploy", "install", "--role", "robot", *args, "--base", "tls/10.10.0.1:7447",
+                   "--root", str(root), "--no-enable")  # fmt: skip
+    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert not root.exists()
+
+
+def test_a_relative_root_is_installed_under_the_working_directory(pki: Path, tmp_path: Path) -> None:
+    argv = [*SEXTANT, "deploy", "install", "--role", "robot", "--robot", "r1", "--root", "image",
+            "--pki", str(pki), "--base", "tls/10.10.0.1:7447", "--no-enable"]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=60, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    etc = tmp_path / "image" / "etc"
+    assert (etc / "systemd" / "system" / "sextant-robot.target").is_file()
+    assert (etc / "sextant" / "pki" / "r1.key").is_file()
+
+
+def test_an_interpreter_under_a_home_directory_is_named(tmp_path: Path) -> None:
+    """ProtectHome=yes hides /home, /root and /run/user: units running a venv whose python links into
+    a home (pyenv) would not start."""
+    linked = tmp_path / "venv-python"
+    linked.symlink_to("/home/alice/.pyenv/versions/3.11.7/bin/python3.11")
+    root = tmp_path / "image"
+    done = sextant("deploy", "install", "--role", "robot", "--robot", "r1", "--root", str(root),
+                   "--base", "tls/10.10.0.1:7447", "--python", str(linked), "--no-enable")  # fmt: skip
+    assert done.returncode == 0, done.stderr  # an image: warned of, not refused
+    assert f"--python {linked}: /home/alice/.pyenv/versions/3.11.7/bin/python3.11 is under /home" in (
+        done.stderr
+    )
+    plain = tmp_path / "python3"
+    plain.symlink_to("/usr/bin/python3")
+    done = sextant("deploy", "install", "--role", "robot", "--robot", "r1", "--root", str(root),
+                   "--base", "tls/10.10.0.1:7447", "--python", str(plain), "--no-enable")  # fmt: skip
+    assert done.returncode == 0 and "ProtectHome" not in done.stderr, done.stderr
+
+
+@pytest.mark.skipif(Path("/etc/sextant/pki/ca.pem").exists(), reason="this host has a deployed fleet CA")
+def test_a_router_without_its_certificate_files_names_the_missing_one(tmp_path: Path) -> None:
+    root = tmp_path / "root"
+    done = sextant(
+        "deploy",
+        "install",
+        "--role",
+        "robot",
+        "--robot",
+        "r1",
+        "--root",
+        str(root),
+        "--base",
+        "tls/10.10.0.1:7447",
+        "--no-enable",
+    )  # no --pki: /etc/sextant/pki stays empty
+    assert done.returncode == 0, done.stderr
+    config = root / "etc" / "sextant" / "sextant.toml"
+    done = sextant("deploy", "router", "--config", str(config))
+    assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
+    assert f"{config} [router.zenoh] 'transport/link/tls/root_ca_certificate': /etc/sextant/pki/ca.pem" in (
+        done.stderr
+    )

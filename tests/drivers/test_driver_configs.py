@@ -4,14 +4,22 @@ from __future__ import annotations
 
 import pytest
 
+from sextant.drivers.camera import CameraConfig
+from sextant.drivers.co2 import Co2Config
 from sextant.drivers.gyro import GyroConfig
 from sextant.drivers.p2os import BaseConfig
 from sextant.drivers.printer import PrinterConfig
 from sextant.drivers.sick import LaserConfig
+from sextant.drivers.sms import SmsConfig
+from sextant.drivers.wifi import WifiConfig
 from sextant.services.bus.config import ConfigError, from_table, load_toml
 from tests.conftest import ROOT
 
-TABLES = {"laser": LaserConfig, "base": BaseConfig, "gyro": GyroConfig, "printer": PrinterConfig}
+TABLES = {"laser": LaserConfig, "base": BaseConfig, "gyro": GyroConfig, "printer": PrinterConfig,
+          "co2": Co2Config, "wifi": WifiConfig, "camera": CameraConfig, "sms": SmsConfig}  # fmt: skip
+
+NOT_DEFAULTS = {("sms", "numbers")}
+"""Keys the example sets to something else than the default (which for these is not usable)."""
 
 
 def test_the_example_configuration_loads_and_matches_the_defaults_it_claims():
@@ -20,7 +28,7 @@ def test_the_example_configuration_loads_and_matches_the_defaults_it_claims():
         config = from_table(cls, tables[name], f"example [{name}]")
         default = cls()
         for key, value in tables[name].items():
-            if key != "serial":
+            if key != "serial" and (name, key) not in NOT_DEFAULTS:
                 assert getattr(config, key) == getattr(default, key) == value, f"[{name}] {key}"
     assert from_table(GyroConfig, tables["gyro"], "gyro").serial.baud == 38400
 

@@ -74,6 +74,10 @@ class SimConfig:
             raise ValueError(f"start: expected [x_m, y_m, yaw_rad], got {self.start}")
         if self.speed <= 0 or self.step_s <= 0:
             raise ValueError("speed and step_s: must be positive")
+        world = (self.venue / self.floor if self.floor else self.venue) / "world.dxf"
+        if not world.is_file():
+            hint = f"make one with `sextant sim make-hall -o {self.venue}` (or make-campus, make-building)"
+            raise ValueError(f"venue: {world} does not exist: {hint}")
         for name in ("odom", "scan", "gyro", "imu", "bumper", "battery", "truth"):
             if getattr(self, f"{name}_rate_hz") < 0:
                 raise ValueError(f"{name}_rate_hz: must not be negative (0 turns the sensor off)")

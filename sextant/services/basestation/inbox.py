@@ -66,6 +66,12 @@ class StoredRecord:
     payload: bytes
 
 
+def corrected_stamp_ns(stamp_ns: int, clock_offset_ns: int) -> int:
+    """A robot's stamp on the base's clock; 0 (the record was made before its service had a time) stays
+    0, unknown, rather than becoming an instant in 1970."""
+    return stamp_ns - clock_offset_ns if stamp_ns else 0
+
+
 class Inbox:
     def __init__(self, path: str | Path, synchronous: str = "FULL") -> None:
         self.path = Path(path)
@@ -118,7 +124,8 @@ class Inbox:
             "INSERT INTO records VALUES (?,?,?,?,?,?,?,?,?,?,?)",
             (
                 h.robot, env.source, env.epoch, h.seq, env.stream, env.type_name,
-                h.stamp_ns, h.stamp_ns - clock_offset_ns, clock_offset_ns, received_ns, env.payload,
+                h.stamp_ns, corrected_stamp_ns(h.stamp_ns, clock_offset_ns), clock_offset_ns, received_ns,
+                env.payload,
             ),
         )  # fmt: skip
         self._db.execute(

@@ -29,7 +29,7 @@ from google.protobuf.message import Message
 from sextant import schemas
 from sextant.deploy import compact
 from sextant.schemas import Ack, Alert, ClockProbe, RecordEnvelope, ServiceHealth, Severity
-from sextant.services.basestation.inbox import Inbox, Verdict
+from sextant.services.basestation.inbox import Inbox, Verdict, corrected_stamp_ns
 from sextant.services.bus import streams as st
 from sextant.services.bus.clock import ClockOffsetEstimator, describe_offset, probe_result
 from sextant.services.bus.session import Received
@@ -336,7 +336,7 @@ class Basestation:
         except Exception as exc:  # stored anyway; only the live view misses it
             log.warning("record %s/%s #%d undecodable: %s", env.header.robot, env.source, env.header.seq, exc)
             return
-        record.header.stamp_ns = env.header.stamp_ns - offset_ns
+        record.header.stamp_ns = corrected_stamp_ns(env.header.stamp_ns, offset_ns)
         self.ctx.bus.put_raw(
             st.base_record_key(env.header.robot, env.stream),
             record.SerializeToString(),

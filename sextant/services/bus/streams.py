@@ -8,6 +8,7 @@ and the base acknowledges them at ``sx/base/ack/<robot>/<source>``.
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import zenoh
@@ -110,6 +111,17 @@ def stream(name: str) -> Stream:
         return STREAMS[name]
     except KeyError:
         raise UnknownStream(f"unknown stream {name!r}; known streams: {', '.join(sorted(STREAMS))}") from None
+
+
+ROBOT_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
+"""A robot's name is one chunk of every key ``sx/<robot>/...`` and a certificate's common name."""
+
+
+def robot_name_problem(name: str) -> str | None:
+    """Why ``name`` cannot name a robot, or None when it can."""
+    if ROBOT_NAME.fullmatch(name):
+        return None
+    return "a robot name is letters, digits, '-' and '_', not starting with '-' or '_' (it is a key chunk)"
 
 
 def robot_key(robot: str, stream_name: str) -> str:

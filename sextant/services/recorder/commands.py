@@ -19,7 +19,7 @@ from typing import Any
 from sextant.errors import CommandError
 from sextant.services.bus.config import from_table, load_toml
 from sextant.services.bus.session import Bus, BusConfig
-from sextant.services.recorder.live import parse_remap, record, replay
+from sextant.services.recorder.live import check_keyexprs, parse_remap, record, replay
 from sextant.services.recorder.mcap_io import RecordingDamaged, RecordingInfo, recording_info
 
 EXIT_DAMAGED = 1
@@ -54,7 +54,22 @@ def register_record(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_record)
 
 
+def _check_record_args(args: argparse.Namespace) -> None:
+    try:
+        check_keyexprs(args.keyexprs)
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+    if args.duration is not None and args.duration <= 0:
+        raise CommandError(f"--duration {args.duration}: must be positive")
+    out: Path = args.output
+    if out.is_dir():
+        raise CommandError(f"-o {out}: is a directory; name the .mcap file to write")
+    if not out.absolute().parent.is_dir():
+        raise CommandError(f"-o {out}: directory {out.absolute().parent} does not exist")
+
+
 def cmd_record(args: argparse.Namespace) -> int:
+    _check_record_args(args)
     stop = threading.Event()
     _stop_on_signals(stop)
     if args.duration is not None:

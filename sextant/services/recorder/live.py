@@ -14,6 +14,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+import zenoh
+
 from sextant.services.bus import streams as st
 from sextant.services.bus.session import Bus, Received
 from sextant.services.recorder.mcap_io import RecordingDamaged, RecordingWriter, read_recording
@@ -29,6 +31,16 @@ REPLAY_QOS = st.Qos(drop=False)
 class RecordStats:
     messages: int = 0
     skipped_untyped: int = 0
+
+
+def check_keyexprs(keyexprs: list[str]) -> None:
+    """Raise ValueError naming the first key expression Zenoh refuses, and why."""
+    for keyexpr in keyexprs:
+        try:
+            zenoh.KeyExpr(keyexpr)
+        except zenoh.ZError as exc:
+            why = str(exc).split(" at /", 1)[0]  # the rest is the Rust source location
+            raise ValueError(f"{keyexpr!r} is not a Zenoh key expression: {why}") from None
 
 
 def record(bus: Bus, keyexprs: list[str], out: Path, stop: threading.Event) -> RecordStats:
@@ -62,6 +74,10 @@ def parse_remap(pairs: list[str]) -> list[tuple[str, str]]:
         src, sep, dst = pair.partition("=")
         if not sep or not src or not dst:
             raise ValueError(f"--remap {pair!r}: expected FROM=TO, e.g. sx/r1=sx/r2")
+        try:
+            check_keyexprs([src.rstrip("/"), dst.rstrip("/")])
+        except ValueError as exc:
+            raise ValueError(f"--remap {pair!r}: {exc}") from None
         out.append((src.rstrip("/"), dst.rstrip("/")))
     return out
 

@@ -8,7 +8,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from sextant.services.bus.shell import ServiceContext
-from sextant.services.recorder.live import record
+from sextant.services.recorder.live import check_keyexprs, record
 
 
 @dataclass
@@ -20,6 +20,10 @@ class RecorderConfig:
     def validate(self) -> None:
         if not self.keyexprs:
             raise ValueError("keyexprs: record at least one key expression")
+        try:
+            check_keyexprs(self.keyexprs)
+        except ValueError as exc:
+            raise ValueError(f"keyexprs: {exc}") from None
 
 
 def run(ctx: ServiceContext) -> None:

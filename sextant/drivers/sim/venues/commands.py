@@ -13,6 +13,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from sextant.errors import CommandError
+
 from .building import BuildingConfig, make_building
 from .campus import CampusConfig, make_campus
 from .common import Venue, write_venue
@@ -45,6 +47,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def _runner(make: Callable[[argparse.Namespace], Venue]) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
+        if args.out.exists() and not args.out.is_dir():
+            raise CommandError(f"-o {args.out}: is a file, not a directory for the venue")
         venue = make(args)
         files = write_venue(args.out, venue)
         for floor in venue.floors:
