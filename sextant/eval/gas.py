@@ -25,6 +25,7 @@ from google.protobuf.message import Message
 from sextant.drivers.sim.co2 import Co2Sensor, Co2SensorConfig, GasPlume, GasSource, PlumeConfig
 from sextant.eval.rf import (
     NS,
+    ROUTE_RULES,
     SCORE_M,
     DriveConfig,
     PoseNoiseConfig,
@@ -79,9 +80,15 @@ def co2_sensor(plume: GasPlume, seed: int, height_m: float) -> SensorFn:
     return sense
 
 
-def run_once(seed: int, noise: PoseNoiseConfig, drive_cfg: DriveConfig, detector: DetectorConfig) -> GasRun:
+def run_once(
+    seed: int,
+    noise: PoseNoiseConfig,
+    drive_cfg: DriveConfig,
+    detector: DetectorConfig,
+    routes: str = "explore",
+) -> GasRun:
     wall0 = time.perf_counter()
-    scene = scene_urban(seed)
+    scene = scene_urban(seed, routes=routes)
     sources = [
         GasSource(g["name"], g["x_m"], g["y_m"], g["floor"], g["emission_ppm_m2_per_s"]) for g in scene.gas
     ]
@@ -127,6 +134,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=int, default=3, help="seeds from --first-seed")
     p.add_argument("--first-seed", type=int, default=1000, help="reported figures use seeds >= 1000")
     p.add_argument("--json", required=True, type=Path, help="metrics output")
+    p.add_argument("--routes", choices=ROUTE_RULES, default="explore", help="robots' routes (see eval.rf)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -135,7 +143,7 @@ def run(args: argparse.Namespace) -> int:
         log.warning("seeds below 1000 are for tuning: these figures must not be reported")
     noise, drive_cfg, detector = PoseNoiseConfig(), DriveConfig(), DetectorConfig()
     wall0 = time.perf_counter()
-    runs = [run_once(s, noise, drive_cfg, detector) for s in seeds]
+    runs = [run_once(s, noise, drive_cfg, detector, args.routes) for s in seeds]
     sources = sum(r.sources for r in runs)
     scored = sum(r.scored for r in runs)
     fraction = [r.scored / r.sources for r in runs if r.sources]
@@ -153,6 +161,7 @@ def run(args: argparse.Namespace) -> int:
     out["conditions"] = conditions(
         seeds,
         time.perf_counter() - wall0,
+        args.routes,
         pose_noise=noise,
         drive=drive_cfg,
         detector=detector,

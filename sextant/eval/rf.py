@@ -41,6 +41,7 @@ from google.protobuf.message import Message
 
 from sextant.drivers.sim.venues.building import FLOORS, BuildingConfig, make_building
 from sextant.drivers.sim.wifi import FloorSlab, Transmitter, WifiConfig, WifiScanner, make_phone
+from sextant.eval.explore import ExploreConfig, Explorer, FloorPlan
 from sextant.paths import git_commit
 from sextant.schemas import Detection, Header, PoseEstimate, PoseStatus
 from sextant.services.basestation.fusion import FleetFusion, FusionConfig
@@ -59,6 +60,10 @@ NS = 1_000_000_000
 SCORE_M = 5.0  # SubT: a report within 5 m scores
 SAMPLE_S = 5.0  # the estimate's history is sampled this often
 SCENARIOS = ("outside", "corner", "room", "hallway", "urban")
+ROUTE_RULES = ("explore", "scripted")
+"""Urban routes: ``explore`` (``eval.explore``: every room of the given map, shared per floor group) or
+``scripted`` (the earlier hand-placed lines, for comparison)."""
+ENTRANCE_LOCAL = (1, 1.0, 1.5)  # floor, x, y in the building's frame: the gate the robots start at
 METHODS = ("sextant", "thesis")
 
 Waypoint = tuple[int, float, float, float]  # floor, x_m, y_m, dwell_s
@@ -85,10 +90,12 @@ class DriveConfig:
     antenna_height_m: float = 0.4
     start_s: float = 3600.0
     """Sim time at which the robots set off (the gas has been released for this long)."""
+    budget_s: float = 3600.0
+    """A robot stops driving this long after setting off (the thesis's runs: an hour per track)."""
 
     def __post_init__(self) -> None:
-        if self.speed_mps <= 0.0 or self.antenna_height_m < 0.0:
-            raise ValueError("drive: speed_mps must be positive and antenna_height_m >= 0")
+        if self.speed_mps <= 0.0 or self.antenna_height_m < 0.0 or self.budget_s <= 0.0:
+            raise ValueError("drive: speed_mps, budget_s must be positive and antenna_height_m >= 0")
 
 
 @dataclass
@@ -203,8 +210,9 @@ def _peeks(floor: int, x_lo: float, x_hi: float, skip: tuple[float, float] = (0.
 
 
 def building_routes() -> dict[str, list[Waypoint]]:
-    """Four robots through the plant (building-local metres): hall and reactor, mezzanine, lower floor,
-    ground-floor rooms. Floor indices as ``venues.building.FLOORS``."""
+    """The earlier scripted routes (``--routes scripted``), building-local metres: hall and reactor,
+    mezzanine, lower floor, ground-floor rooms; they skip the east rooms and most of the hall.
+    Floor indices as ``venues.building.FLOORS``."""
     entry = [(1, 1.0, 1.5, 0.0)]
     r1 = [
         *entry,
@@ -252,7 +260,26 @@ def building_routes() -> dict[str, list[Waypoint]]:
     return {"r1": r1, "r2": r2, "r3": r3, "r4": r4}
 
 
-def scene_urban(seed: int, config: BuildingConfig | None = None) -> Scene:
+def urban_routes(
+    floors: list[FloorPlan], origin_m: tuple[float, float], rule: str = "explore"
+) -> dict[str, list[Waypoint]]:
+    """The robots' routes in the plant, from its given maps only (see ``eval.explore``)."""
+    ox, oy = origin_m
+    if rule == "scripted":
+        return {r: [(f, x + ox, y + oy, d) for f, x, y, d in pts] for r, pts in building_routes().items()}
+    if rule != "explore":
+        raise ValueError(f"routes: unknown rule {rule!r}; choose from {ROUTE_RULES}")
+    floor, x, y = ENTRANCE_LOCAL
+    return Explorer(floors, ExploreConfig()).routes((floor, x + ox, y + oy))
+
+
+def route_conditions(rule: str) -> str:
+    if rule == "scripted":
+        return "scripted hand-placed lines (building_routes), skipping the east rooms and most of the hall"
+    return ExploreConfig().rule()
+
+
+def scene_urban(seed: int, config: BuildingConfig | None = None, routes: str = "explore") -> Scene:
     venue = make_building(config, seed)
     ox, oy = (config or BuildingConfig()).origin_m
     walls = {f.index: f.world.laser_segments(include_invisible=True) for f in venue.floors}
@@ -262,14 +289,15 @@ def scene_urban(seed: int, config: BuildingConfig | None = None) -> Scene:
         keys = ("bssid", "ssid", "x_m", "y_m", "z_m", "floor", "rssi_at_1m_dbm", "channel", "frequency_mhz")
         return Transmitter(**{k: d[k] for k in keys})
 
-    routes = {r: [(f, x + ox, y + oy, d) for f, x, y, d in pts] for r, pts in building_routes().items()}
+    # The routes see the given maps, and the world only as the robots' lasers find it on arrival.
+    plans = [FloorPlan(f.index, f.given, f.world) for f in venue.floors]
     scene = Scene(
         "urban",
         walls,
         {i: z for i, _, z, _ in FLOORS},
         [tx(p) for p in venue.truth["phones"]],
         [tx(a) for a in venue.truth["access_points"]],
-        routes,
+        urban_routes(plans, (ox, oy), routes),
         venue.truth["gas_sources"],
         4,
         given,
@@ -306,10 +334,10 @@ def drawn_map(walls: dict[int, Segments], rng: np.random.Generator) -> dict[int,
     return {f: dataclasses.replace(s, p1=moved(s.p1), p2=moved(s.p2)) for f, s in walls.items()}
 
 
-def make_scene(name: str, seed: int) -> Scene:
+def make_scene(name: str, seed: int, routes: str = "explore") -> Scene:
     rng = np.random.default_rng([seed, 7])
     if name == "urban":
-        return scene_urban(seed)
+        return scene_urban(seed, routes=routes)
     makers: dict[str, Callable[[np.random.Generator], Scene]] = {
         "outside": scene_outside,
         "corner": scene_corner,
@@ -348,6 +376,7 @@ def drive(
             (x0 + (x1 - x0) * k / n, y0 + (y1 - y0) * k / n, f1 if k == n else f0) for k in range(1, n + 1)
         ]
         pts += [(x1, y1, f1)] * int(dwell / dt)
+    pts = pts[: int(drive_cfg.budget_s / dt) + 1]
     xy = np.array([(x, y) for x, y, _ in pts])
     floor = np.array([f for _, _, f in pts], int)
     z = np.array([scene.elevation_m[f] for f in floor]) + drive_cfg.antenna_height_m
@@ -509,9 +538,10 @@ def run_once(
     detector: DetectorConfig,
     wifi: WifiConfig,
     use_walls: bool = True,
+    routes: str = "explore",
 ) -> RunResult:
     wall0 = time.perf_counter()
-    scene = make_scene(name, seed)
+    scene = make_scene(name, seed, routes)
     rng = np.random.default_rng([seed, 3])
     trajectories = {r: drive(route, scene, drive_cfg, noise, rng) for r, route in scene.routes.items()}
     walls = WallMap(scene.map_walls) if use_walls else None
@@ -521,21 +551,34 @@ def run_once(
     baseline = Baseline(detector)
     phones = [PhoneHistory(p.bssid, np.array([p.x_m, p.y_m, p.z_m]), p.floor) for p in scene.phones]
     result = RunResult(name, seed, phones)
-    next_sample = int(drive_cfg.start_s * NS)
+    next_sample = next_refine = int(drive_cfg.start_s * NS)
+    refine_ns = int(detector.refine_period_s * NS)
     for key, msg in messages(scene, trajectories, [wifi_sensor(scene, seed, wifi)], noise):
         stamp = int(msg.header.stamp_ns)
+        if stamp >= next_refine:  # the detector service's timer, on sim time
+            result.detections_sent += _refine(cores, runner, stamp)
+            next_refine = stamp + refine_ns
         if stamp >= next_sample:
             _sample(phones, cores, baseline, stamp)
             next_sample = stamp + int(SAMPLE_S * NS)
         baseline.observe(key, msg)
         for out_key, _ in runner.run([(key, msg)]):
             result.detections_sent += out_key.endswith("/detection") and "/records/" not in out_key
+    result.detections_sent += _refine(cores, runner, stamp)  # the tracks are reported: a last restart
     _sample(phones, cores, baseline, stamp)
     _finish(phones, fusion, baseline)
     result.measurements = sum(baseline.count.values())
     result.sim_s = (stamp - int(drive_cfg.start_s * NS)) / NS
     result.wall_s = time.perf_counter() - wall0
     return result
+
+
+def _refine(cores: dict[str, DetectorCore], runner: LockstepRunner, stamp: int) -> int:
+    """Every core's full restart search; its detections go through the relay to the base."""
+    outs = [(st.robot_key(r, o.stream), o.msg) for r, core in cores.items() for o in core.refine(stamp)]
+    for _ in runner.run(outs):
+        pass
+    return len(outs)
 
 
 def _sample(
@@ -712,16 +755,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--runs", type=int, default=3, help="seeds per scenario, from --first-seed")
     p.add_argument("--first-seed", type=int, default=1000, help="reported figures use seeds >= 1000")
     p.add_argument("--json", required=True, type=Path, help="metrics output; PNGs are written beside it")
+    p.add_argument("--routes", choices=ROUTE_RULES, default="explore", help="urban routes (see ROUTE_RULES)")
 
 
-def conditions(seeds: list[int], wall_s: float, **configs: Any) -> dict[str, Any]:
+def conditions(seeds: list[int], wall_s: float, routes: str = "explore", **configs: Any) -> dict[str, Any]:
     return {
         "seeds": seeds,
         "git_commit": git_commit(),
         "git_dirty": "not checked (uncommitted changes are possible)",
         "wall_clock_s": wall_s,
         "poses": "noisy-truth stand-in for the estimator (truth + drift + noise), LOCALISED",
-        "routes": "scripted waypoints at walking pace, no kinematics; urban robots look into side rooms",
+        "routes": "waypoints at walking pace, no kinematics; small scenes scripted as the thesis drove; "
+        f"urban ({routes}): {route_conditions(routes)}",
         "error": "3D Euclidean (SubT scoring); the thesis's estimate at the receivers' mean height",
         "radio_floors": "urban: floor loss per slab on the straight path (ground slab everywhere, "
         "mezzanine slab under its deck only); a wall on two floor plans counts once",
@@ -751,7 +796,7 @@ def run(args: argparse.Namespace) -> int:
     for name in names:
         runs = []
         for seed in seeds:
-            r = run_once(name, seed, noise, drive_cfg, detector, wifi)
+            r = run_once(name, seed, noise, drive_cfg, detector, wifi, routes=args.routes)
             log.info(
                 "%s seed %d: %d measurements, %.0f s sim, %.1f s wall",
                 name,
@@ -767,7 +812,13 @@ def run(args: argparse.Namespace) -> int:
             "wall_s_mean": float(np.mean([r.wall_s for r in runs])),
         }
     out["conditions"] = conditions(
-        seeds, time.perf_counter() - wall0, pose_noise=noise, drive=drive_cfg, detector=detector, wifi=wifi
+        seeds,
+        time.perf_counter() - wall0,
+        args.routes,
+        pose_noise=noise,
+        drive=drive_cfg,
+        detector=detector,
+        wifi=wifi,
     )
     out["conditions"]["map"] = MAP_CONDITIONS
     args.json.parent.mkdir(parents=True, exist_ok=True)

@@ -60,15 +60,19 @@ class DetectorConfig:
     """Refit a and n after this many new calibration pairs (at least 50 needed)."""
     use_uncertain_poses: bool = False
     emit_period_s: float = 10.0
+    refine_period_s: float = 120.0
+    """Every this often, off the per-measurement path, each track with new data gets the full
+    restart search (``RobustLaterator.refine``) and its detection is re-sent if it moved."""
     emit_move_m: float = 1.0
     max_report_sigma_m: float = 15.0
     """An estimate vaguer than this (horizontal 1-sigma) is not reported: it would only mislead the base."""
     object_map: bool = True
-    gas_threshold_ppm: float = 1000.0
-    """On the plain sliding average of ``gas_window`` readings. The thesis's 1800 ppm applied to the
-    lag-inverted value finds fewer sources and takes weak decoys (seeds 100-109, 200-208: 22 of 57
-    sources, 2 false) than 1000 ppm on the average (28 of 57, none false): inverting the 20 s lag
-    from a five-sample slope amplifies the noise of a short look into a room."""
+    gas_threshold_ppm: float = 1400.0
+    """On the plain sliding average of ``gas_window`` readings. Tuned on seeds 5-14 with the urban
+    exploration (the robot stops 20 s at each end of a small room, so a room's air is read, not just
+    glimpsed): 1200 ppm found 17 of 30 sources with 1 false (a weak decoy in a small room), 1400 ppm 17
+    with none, 1800 ppm (the thesis's) fewer. With the earlier scripted peeks into rooms 1000 ppm had
+    been best: inverting the 20 s lag from a five-sample slope amplifies the noise of a short look."""
     gas_deconvolve: bool = False
     """Invert the SCD30's lag before the threshold (``GasConfig.deconvolve``)."""
     gas_lag_s: float = 20.0
@@ -88,6 +92,8 @@ class DetectorConfig:
             raise ValueError("floor_dbm: must be in (-100, 0) dBm")
         if self.emit_period_s < 0.0 or self.emit_move_m < 0.0 or self.calibrate_every < 1:
             raise ValueError("emit_period_s, emit_move_m must be >= 0 and calibrate_every >= 1")
+        if self.refine_period_s <= 0.0:
+            raise ValueError("refine_period_s must be positive")
         if self.max_report_sigma_m <= 0.0:
             raise ValueError("max_report_sigma_m must be positive")
         PathLossModel(self.rssi_at_1m_dbm, self.path_loss_exponent, self.sigma_db)
@@ -127,6 +133,8 @@ class Track:
     objects: ObjectMap | None
     last_sent_ns: int = -(2**62)
     last_sent_m: np.ndarray | None = None
+    refined_at: int = 0
+    """Measurements the last full restart saw."""
 
 
 def load_walls(path: str, floor: str) -> Segments:
@@ -321,6 +329,21 @@ class DetectorCore:
         if moved is None:
             return []
         return [Output("detection", gas_detection_of(self.robot, reading.header.stamp_ns, moved))]
+
+    def refine(self, stamp_ns: int) -> list[Output]:
+        """The full restart search of every track with data new since its last one, and its
+        detection at once if it moved (or a withdrawal): the service runs this on a timer, the eval
+        on sim time and before the final report, never inside a measurement's update."""
+        outputs = []
+        for track in self.tracks.values():
+            if track.laterator.measurements == track.refined_at:
+                continue
+            track.refined_at = track.laterator.measurements
+            track.laterator.refine()
+            track.last_sent_ns = -(2**62)
+            out = self._maybe_emit(stamp_ns, track)
+            outputs += [out] if out is not None else []
+        return outputs
 
     def estimates(self) -> dict[str, Estimate]:
         """Current estimate of every track (for evaluation and the final report)."""

@@ -17,6 +17,7 @@ Two estimators on the same chunked data:
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Generator, Iterator
 from dataclasses import dataclass, field
@@ -36,6 +37,14 @@ OFFSET_MAX_DB = 3.0  # reflections and a louder handset than ``a`` add a little;
 WALL_LOSS_RANGE_DB = (0.0, 20.0)
 CROSSING_REUSE_M = 0.25  # a chunk's wall count is recounted once the estimate moved this far
 RESEED_MARGIN = 2.0  # Huber cost units a multi-start must win by to replace the current solution
+REFINE_ITERATIONS = 10  # Gauss-Newton steps per start of the full restart (``refine``)
+REFINE_SCAN_M = 2.0  # grid of the full restart's coarse cost scan
+REFINE_MARGIN_M = 8.0  # the scan reaches this far beyond the receivers
+REFINE_STARTS = 4  # distinct best scan points polished (at least 4 m apart)
+HEIGHT_SPAN_M = 12.0  # the height profile looks this far above the lowest receiver
+HEIGHT_STEP_M = 1.0
+HEIGHT_DELTA_COST = 2.0  # heights within this much Huber cost (2 sigma, one parameter) fit as well
+HEIGHT_DECIDED_M = 4.0  # a range no wider than this: the data place the height
 
 
 @dataclass(frozen=True)
@@ -102,6 +111,8 @@ class Estimate:
     degenerate: str = ""
     alternatives: list[np.ndarray] = field(default_factory=list)
     note: str = ""
+    height_range_m: tuple[float, float] | None = None
+    """Heights the data fit about as well as the estimate's (the last full restart's profile)."""
 
     @property
     def horizontal_sigma_m(self) -> float:
@@ -441,6 +452,10 @@ class RobustLaterator:
         self._theta: np.ndarray | None = None
         self._since_reseed = 0
         self._reseed_job: Iterator[None] | None = None
+        self._height_range: tuple[float, float] | None = None
+        self._height_anchor: float | None = None
+        """Where the height prior is centred once the data alone placed the phone's height (else at
+        the receivers' mean height)."""
         self._linearised_model: PathLossModel | None = None
         self.switches = 0
         """How often a multi-start replaced the solution (for benchmarks and diagnosis)."""
@@ -556,7 +571,9 @@ class RobustLaterator:
     def _prior_problem(self) -> Problem:
         """A Problem holding only the priors (height from the stored chunk weights)."""
         n = self.chunks.size
-        z0 = float(np.average(self.terms.moment_q[:n, 2], weights=self.terms.moment_w[:n]))
+        z0 = self._height_anchor
+        if z0 is None:
+            z0 = float(np.average(self.terms.moment_q[:n, 2], weights=self.terms.moment_w[:n]))
         empty = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
         return Problem(
             *empty, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
@@ -637,7 +654,8 @@ class RobustLaterator:
         q, rssi, scale = self._chunk_data(idx)
         return Problem(
             q, rssi, scale, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
-            float(np.average(q[:, 2], weights=scale)), self.config.height_prior_sigma_m,
+            float(np.average(q[:, 2], weights=scale)) if self._height_anchor is None
+            else self._height_anchor, self.config.height_prior_sigma_m,
             self.config.estimate_exponent, self.config.offset_prior_sigma_db, self.config.estimate_offset,
             self.walls, self.chunks.floor[idx], self.config.wall_loss_prior_db,
             self.config.wall_loss_prior_sigma_db,
@@ -662,6 +680,88 @@ class RobustLaterator:
         results = [gauss_newton(s, problem, self.config.huber_k, iterations) for s in self.seeds(problem)]
         return min(results, key=lambda r: r[1])
 
+    # -- the full restart, outside the per-update budget --------------------------------------------
+
+    def refine(self) -> bool:
+        """A multi-start on all the data, run when the track is reported (not per update): a coarse
+        scan of the cost over the data's area plus the usual starts, each polished by Gauss-Newton on
+        every chunk; the best replaces the current solution if it explains the data better. The
+        answer then no longer depends on when the spread-out multi-start last ran. Returns whether
+        the solution changed."""
+        if self._theta is None or self.chunks.size < 3:
+            return False
+        p, k = self.problem(), self.config.huber_k
+        current = gauss_newton(self._theta, p, k, REFINE_ITERATIONS)
+        scan = self.problem(self._subsample())
+        starts = self.seeds(p)[1:] + self._scan_starts(scan)
+        results = [gauss_newton(s, p, k, REFINE_ITERATIONS) for s in starts]
+        best = min(results, key=lambda r: r[1])
+        changed = best[1] < current[1] - 1e-9
+        theta = best[0] if changed else current[0]
+        n = self.chunks.size
+        self._theta = fold_height(theta, self.terms.moment_q[:n, 2], self._prior_problem().z0_m)
+        self.switches += int(changed)
+        self._reseed_job, self._since_reseed = None, 0
+        self._height_range, best = self._height_profile(p)
+        lo, hi = self._height_range
+        if hi - lo <= HEIGHT_DECIDED_M and hi < float(p.q[:, 2].min()) + HEIGHT_SPAN_M:
+            # The data place the height (receivers at several heights): the prior follows them.
+            self._height_anchor = float(best[2])
+            self._theta = project(best, self.walls)
+        else:
+            self._height_anchor = None
+        self._relinearise(np.arange(n))
+        self.terms.resum(n)
+        return changed
+
+    def _height_profile(self, p: Problem) -> tuple[tuple[float, float], np.ndarray]:
+        """The heights, from the lowest receiver up ``HEIGHT_SPAN_M``, whose best fit (position, n,
+        offset and wall loss re-fitted, the height prior left out) is within ``HEIGHT_DELTA_COST``
+        (scaled by the residuals' own spread) of the best height's, and the best fit. Where the range
+        is narrow (``HEIGHT_DECIDED_M``) and below the profile's top, the data decide the height and
+        ``refine`` takes it; otherwise
+        the estimate keeps its height (the prior's pull to the receivers' height) and only its
+        variance is widened to cover the range: receivers all at one height leave the height unknown
+        within a wide range, not known to be the receivers'."""
+        assert self._theta is not None
+        k, base = self.config.huber_k, float(p.q[:, 2].min())
+        heights = base + np.arange(0.0, HEIGHT_SPAN_M + 1e-9, HEIGHT_STEP_M)
+        fits = []
+        for z in heights:
+            fixed = dataclasses.replace(p, z0_m=float(z), sigma_z_m=0.01, _memo={})
+            start = self._theta.copy()
+            start[2] = z
+            theta, cost = gauss_newton(start, fixed, k, 6)
+            fits.append((cost - 0.5 * ((theta[2] - z) / 0.01) ** 2, theta))
+        costs = np.array([c for c, _ in fits])
+        dof = max(self.chunks.size + 4 - N_PARAMS, 1)
+        spread = max(1.0, 2.0 * float(costs.min()) / dof)
+        near = heights[costs <= costs.min() + HEIGHT_DELTA_COST * spread]
+        top = float(near.max()) + 0.5 * HEIGHT_STEP_M * (near.max() < heights[-1])
+        return (float(near.min()), top), fits[int(np.argmin(costs))][1]
+
+    def _scan_starts(self, p: Problem) -> list[np.ndarray]:
+        """The ``REFINE_STARTS`` best points of a ``REFINE_SCAN_M`` grid over the receivers' area
+        (widened by ``REFINE_MARGIN_M``, clamped to the map), at the prior's n, offset and wall loss."""
+        lo = p.q[:, :2].min(axis=0) - REFINE_MARGIN_M
+        hi = p.q[:, :2].max(axis=0) + REFINE_MARGIN_M
+        xs = np.arange(lo[0], hi[0] + 1e-9, REFINE_SCAN_M)
+        ys = np.arange(lo[1], hi[1] + 1e-9, REFINE_SCAN_M)
+        cands = []
+        for x in xs:
+            for y in ys:
+                theta = project(np.array([x, y, p.z0_m, p.n0, 0.0, p.w0_db]), self.walls)
+                cands.append((huber_cost(residuals(theta, p), self.config.huber_k), tuple(theta)))
+        cands.sort(key=lambda c: c[0])
+        out: list[np.ndarray] = []
+        for _, theta in cands:
+            t = np.array(theta)
+            if all(np.linalg.norm(t[:2] - o[:2]) > 2.0 * REFINE_SCAN_M for o in out):
+                out.append(t)
+            if len(out) == REFINE_STARTS:
+                break
+        return out
+
     def solve_batch(self) -> np.ndarray:
         """From scratch, with scipy, for checking the incremental solution."""
         problem = self.problem()
@@ -683,10 +783,24 @@ class RobustLaterator:
         est = Estimate(
             theta[:3].copy(), cov[:3, :3], float(theta[3]), floor, self.measurements, n, float(theta[4])
         )
+        if self._height_range is not None:
+            self._cover_height(est)
         if across_m < self.config.line_spread_m:
             problem = self.problem(self._subsample())
             self._mirror(est, theta, problem, centre, axis, across_m)
         return est
+
+    def _cover_height(self, est: Estimate) -> None:
+        """Widen the height's variance to cover the profile's range (2 sigma either way)."""
+        assert self._height_range is not None
+        lo, hi = self._height_range
+        z = float(est.position_m[2])
+        half = max(z - lo, hi - z, 0.0) / 2.0
+        if half**2 > est.covariance_m2[2, 2]:
+            est.covariance_m2 = est.covariance_m2.copy()
+            est.covariance_m2[2, 2] = half**2
+        est.height_range_m = (lo, hi)
+        est.note = "; ".join(s for s in (est.note, f"height {lo:.1f}..{hi:.1f} m fits the data") if s)
 
     def _covariance(self) -> np.ndarray:
         info_prior, _, r = self._prior_terms()

@@ -193,6 +193,8 @@ def _mezzanine(plan: _Plan) -> None:
     plan.room("M-deck", "mezzanine", 63.0, 9.0, 102.0, 11.9)
     plan.room("M-control", "control", 90.1, 12.1, 102.0, 16.0)
     plan.ground.append(GroundPatch("stairs", _poly(63.2, 3.5, 65.2, 9.0)))
+    # The platform's slab as the CAD draws it: the floor a robot can drive on at this level.
+    plan.ground.append(GroundPatch("deck", _poly(63.0, 9.0, 102.0, 16.0)))
 
 
 def _lower_floor(plan: _Plan) -> None:

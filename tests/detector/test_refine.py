@@ -1,0 +1,68 @@
+"""The full restart (``RobustLaterator.refine``): its answer does not depend on when the spread-out
+multi-start last ran, and the height's variance covers what receivers at one height cannot tell."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sextant.drivers.sim.wifi import WifiConfig, WifiScanner, make_phone
+from sextant.services.detector.core import DetectorConfig, DetectorCore
+from sextant.services.detector.lateration import LaterationConfig, RobustLaterator
+from sextant.services.detector.pathloss import PathLossModel
+from tests.detector.samples import l_shape, scan_run
+from tests.detector.test_withdraw import drive
+
+
+def _fed(samples, a_dbm: float, config: LaterationConfig) -> RobustLaterator:
+    lat = RobustLaterator(PathLossModel(a_dbm, 2.0, 6.0), config)
+    for p, rssi in samples:
+        if rssi > -80.0:
+            lat.add(p, 0, rssi)
+    return lat
+
+
+def test_the_final_restart_finds_the_same_answer_from_a_wrong_basin() -> None:
+    phone = np.array([13.0, 7.0, 0.8])
+    samples, a = scan_run(l_shape(20.0, 0.25), tuple(phone), seed=3)
+    settled = _fed(samples, a, LaterationConfig())
+    stuck = _fed(samples, a, LaterationConfig(reseed_every=10**6))
+    stuck._theta = stuck._theta.copy()
+    stuck._theta[:2] = (-12.0, 25.0)  # as if the last spread-out restart had not run yet
+    stuck._relinearise(np.arange(stuck.chunks.size))
+    before = np.linalg.norm(stuck.estimate().position_m[:2] - settled.estimate().position_m[:2])
+    assert before > 10.0
+    settled.refine()
+    stuck.refine()
+    a_m, b_m = settled.estimate().position_m, stuck.estimate().position_m
+    assert np.linalg.norm(a_m[:2] - b_m[:2]) < 0.3
+    assert np.linalg.norm(a_m[:2] - phone[:2]) < 5.0
+
+
+def test_receivers_at_one_height_leave_the_height_open_and_say_so() -> None:
+    phone = np.array([13.0, 7.0, 6.5])  # high up; every receiver at 0.5 m
+    samples, a = scan_run(l_shape(20.0, 0.25), tuple(phone), seed=4)
+    lat = _fed(samples, a, LaterationConfig())
+    lat.refine()
+    est = lat.estimate()
+    assert est is not None and est.height_range_m is not None
+    lo, hi = est.height_range_m
+    assert lo <= 1.0 and hi >= phone[2]  # the data do not rule out the floor nor the true height
+    assert 2.0 * np.sqrt(est.covariance_m2[2, 2]) >= abs(phone[2] - est.position_m[2])
+    assert "height" in est.note
+
+
+def test_the_core_sends_the_restarted_estimate_once_and_only_for_new_data() -> None:
+    rng = np.random.default_rng(9)
+    scanner = WifiScanner([make_phone(13.0, 7.0, 0.5, 0, rng)], {}, WifiConfig(), rng)
+    core = DetectorCore("r1", DetectorConfig(emit_period_s=1e6, emit_move_m=0.0))
+    drive(core, scanner, l_shape(20.0, 0.5), 0)
+    (track,) = core.tracks.values()
+    track.laterator._theta = track.laterator._theta.copy()
+    track.laterator._theta[:2] = (-12.0, 25.0)  # a wrong basin, as between two spread-out restarts
+    track.laterator._relinearise(np.arange(track.laterator.chunks.size))
+    outs = core.refine(100 * 10**9)
+    assert len(outs) == 1 and outs[0].stream == "detection"
+    det = outs[0].msg
+    assert np.hypot(det.position.x_m - 13.0, det.position.y_m - 7.0) < 5.0
+    assert "height" in det.note
+    assert core.refine(101 * 10**9) == []  # nothing new since: no search, nothing sent
