@@ -4,16 +4,24 @@
     python benchmarks/estimator.py --hours 4.5 --scan-rate-hz 20 --window-min 30 --json OUT
     python benchmarks/estimator.py --global-init 1000,1001,1002 --poses 10 [--turn] --json OUT
 
-The simulated robot (full default hall, 361-beam LMS 291 scans, full given map) drives an S-curve
-through the hall; only the estimator's ``handle`` calls are timed (the simulator runs between them).
+The simulated robot (full default hall, 361-beam LMS 291 scans, full given map) drives laps of a
+closed route through the hall's free space (out along one lane, back along another 4 m beside it,
+each at least ``ROUTE_CLEARANCE_M`` from anything in the world), steered by pure pursuit on the pose
+the estimator publishes, as a mission would; only the estimator's ``handle`` calls are timed (the
+simulator runs between them). (Until 2026-12-13 it drove an open S-curve that reached the hall's end
+wall after 4.5 minutes and pushed against it for the rest of the run, wheels slipping: the long-run
+figures of that route are of a robot standing at a wall with creeping odometry.)
 Latency per scan is the time of the call that processed it (feature extraction, factors, smoother
 update, marginal covariance, pose output); ``cpu_ms`` is the CPU time of the same calls, which a
 loaded machine inflates less (the 1-minute load average is recorded beside them). Memory is the
 process RSS sampled along the run; a 4.5 h mission is 162 000 scans at 10 Hz (``--scans 162000``)
 or 324 000 at 20 Hz (``--hours 4.5 --scan-rate-hz 20``), replayed as fast as the machine allows.
-``--window-min`` reports every so many simulated minutes: RSS, per-scan CPU and latency p50/p99, and
-the position error of the published pose against the simulator's truth (the benchmark is the
-evaluator; the estimator never sees the truth), printed as it goes and written to the JSON each time.
+``--window-min`` reports every so many simulated minutes: RSS, per-scan CPU and latency p50/p99, the
+position error of the published pose against the simulator's truth (the benchmark is the evaluator;
+the estimator never sees the truth), the laps driven and the true travel, printed as it goes and
+written to the JSON each time. ``--diagnose`` adds the range-bias variable (value, marginal sigma,
+the simulated device's truth) and the measurements per scan by kind; ``--set KEY=VALUE`` changes an
+``[estimator]`` setting.
 """
 
 from __future__ import annotations
@@ -30,12 +38,13 @@ from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from sextant.drivers.sim.robot import SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
 from sextant.schemas import Header, InitialPose, VelocityCommand
-from sextant.services.estimator.core import EstimatorCore
+from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
 from sextant.services.estimator.globalinit import GlobalInitConfig, GlobalSearch, Rays, movable_walls
 from sextant.services.estimator.laser import Mount, OdomTrack, scan_beams
 from sextant.services.estimator.mapmodel import MapModel
@@ -43,6 +52,59 @@ from sextant.world.geometry import wrap_angle
 from sextant.world.map import read_dxf
 
 NS = 1_000_000_000
+ROUTE_CLEARANCE_M = 2.0
+LOOKAHEAD_M = 1.5
+SPEED_MPS = 0.5
+MAX_TURN_RADPS = 0.8
+
+
+def lane_loop(segments, bounds_m: tuple[float, float, float, float], spacing_m: float = 4.0) -> np.ndarray:
+    """A closed route, sampled every 0.25 m: along a lane over most of the hall's length and back along
+    the lane ``spacing_m`` beside it; the lanes nearest the middle whose every sample keeps
+    ``ROUTE_CLEARANCE_M`` from the world's segments (walls, pillars, material, leaned objects)."""
+    x0, y0, x1, y1 = bounds_m
+    xa, xb = x0 + 0.15 * (x1 - x0), x1 - 0.15 * (x1 - x0)
+    surface = cKDTree(_densify(np.stack([segments.p1, segments.p2], 1), 0.1))
+    for yc in sorted(np.arange(y0 + 5.0, y1 - 5.0 - spacing_m, 0.5), key=lambda v: abs(v - 0.5 * (y0 + y1))):
+        corners = np.array([[xa, yc], [xb, yc], [xb, yc + spacing_m], [xa, yc + spacing_m], [xa, yc]])
+        pts = _densify(np.stack([corners[:-1], corners[1:]], 1), 0.25)
+        if surface.query(pts)[0].min() > ROUTE_CLEARANCE_M:
+            return pts
+    raise ValueError(f"no lane pair {spacing_m} m apart clear by {ROUTE_CLEARANCE_M} m in the hall")
+
+
+def _densify(segs: np.ndarray, step_m: float) -> np.ndarray:
+    """Points every ``step_m`` along segments (n, 2, 2), each segment's end left to the next."""
+    out = []
+    for a, b in segs:
+        k = max(1, math.ceil(float(np.hypot(*(b - a))) / step_m))
+        out.append(a + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (b - a))
+    return np.concatenate(out)
+
+
+def _length_m(route: np.ndarray) -> float:
+    """The length of a closed route."""
+    return float(np.hypot(*np.diff(route, axis=0, append=route[:1]).T).sum())
+
+
+class PurePursuit:
+    """Follows a closed route from the estimated pose: aims at the route point ``LOOKAHEAD_M`` ahead."""
+
+    def __init__(self, route: np.ndarray) -> None:
+        self.route, self.i, self.laps = route, 0, 0
+        self.step = max(1, round(LOOKAHEAD_M / float(np.hypot(*(route[1] - route[0])))))
+
+    def command(self, pose: tuple[float, float, float]) -> VelocityCommand:
+        n = len(self.route)
+        ahead = (self.i + np.arange(4 * self.step)) % n  # the nearest route point, searched forward only
+        nearest = int(ahead[np.argmin(np.hypot(*(self.route[ahead] - pose[:2]).T))])
+        self.laps += nearest < self.i and self.i - nearest > n // 2
+        self.i = nearest
+        tx, ty = self.route[(nearest + self.step) % n]
+        alpha = float(wrap_angle(math.atan2(ty - pose[1], tx - pose[0]) - pose[2]))
+        curvature = 2.0 * math.sin(alpha) / LOOKAHEAD_M
+        turn = float(np.clip(SPEED_MPS * curvature, -MAX_TURN_RADPS, MAX_TURN_RADPS))
+        return VelocityCommand(linear_mps=SPEED_MPS * max(math.cos(alpha), 0.2), angular_radps=turn)
 
 
 def rss_mb() -> float:
@@ -51,8 +113,12 @@ def rss_mb() -> float:
 
 
 def _window(scans: int, sim_s: float, lat: np.ndarray, cpu: np.ndarray, err: np.ndarray) -> dict:
-    """One report window: what the scans in it cost and how far the published pose was off."""
-    lat_ms, cpu_ms, err_mm = np.array(lat) * 1000, np.array(cpu) * 1000, np.array(err) * 1000
+    """One report window: what the scans in it cost and how far the published pose was off.
+
+    ``err`` rows: position error (m), then the signed x, y (m) and heading (rad) errors.
+    """
+    lat_ms, cpu_ms, err_mm = np.array(lat) * 1000, np.array(cpu) * 1000, np.array(err[:, 0]) * 1000
+    signed = err[:, 1:].mean(0) if len(err) else np.full(3, np.nan)
     return {
         "scans": scans,
         "sim_hours": sim_s / 3600,
@@ -63,14 +129,17 @@ def _window(scans: int, sim_s: float, lat: np.ndarray, cpu: np.ndarray, err: np.
         "latency_ms_p99": float(np.percentile(lat_ms, 99)),
         "error_mm_mean": float(err_mm.mean()) if len(err_mm) else float("nan"),
         "error_mm_max": float(err_mm.max()) if len(err_mm) else float("nan"),
+        "error_mm_mean_x": float(signed[0] * 1000),
+        "error_mm_mean_y": float(signed[1] * 1000),
+        "heading_error_deg_mean": float(math.degrees(signed[2])),
         "load_average_1min": os.getloadavg()[0],
         "wall_s": time.monotonic(),
     }
 
 
 def _ring(buf: np.ndarray, start: int, end: int) -> np.ndarray:
-    """Entries start..end of a ring buffer (the newest ``buf.size`` at most)."""
-    idx = np.arange(max(start, end - buf.size), end) % buf.size
+    """Entries start..end of a ring buffer (the newest ``len(buf)`` rows at most)."""
+    idx = np.arange(max(start, end - len(buf)), end) % len(buf)
     return buf[idx]
 
 
@@ -80,9 +149,63 @@ def _print_window(w: dict) -> None:
         f"  cpu p50 {w['cpu_ms_p50']:6.2f} p99 {w['cpu_ms_p99']:6.2f} ms"
         f"  lat p50 {w['latency_ms_p50']:6.2f} p99 {w['latency_ms_p99']:6.2f} ms"
         f"  err mean {w['error_mm_mean']:7.1f} max {w['error_mm_max']:7.1f} mm"
-        f"  load {w['load_average_1min']:.1f}",
+        f" (x {w['error_mm_mean_x']:+6.1f} y {w['error_mm_mean_y']:+6.1f} mm"
+        f" yaw {w['heading_error_deg_mean']:+6.3f} deg)  laps {w.get('laps', 0)}"
+        f" travel {w.get('true_travel_m', 0.0):.0f} m  load {w['load_average_1min']:.1f}",
         flush=True,
     )
+    d = w.get("diagnostics")
+    if d:
+        print(
+            f"         bias c {np.round(np.array(d['bias_c_m']) * 1000, 1)} mm"
+            f" sigma {np.round(np.array(d['bias_sigma_m']) * 1000, 2)} mm"
+            f" truth {np.round(np.array(d['bias_truth_c_m']) * 1000, 1)} mm"
+            f"  per scan {d['kinds_per_scan']} rejected {d['rejected_per_scan']:.2f}",
+            flush=True,
+        )
+
+
+def _bias_truth(robot: SimRobot) -> list[float]:
+    """The simulated laser's systematic range error fitted as c0 + c1 cos(theta) + c2 sin(theta)."""
+    theta = robot.laser.beam_angles_rad
+    basis = np.stack([np.ones_like(theta), np.cos(theta), np.sin(theta)], 1)
+    return np.linalg.lstsq(basis, robot.laser.systematic_error_m, rcond=None)[0].tolist()
+
+
+class Diagnostics:
+    """What the estimator keeps, per window: its range-bias variable and the measurements it takes."""
+
+    def __init__(self, core: EstimatorCore, robot: SimRobot) -> None:
+        self.core, self.truth = core, _bias_truth(robot)
+        core.keep_reports = True
+        self.kinds: dict[str, int] = {}
+        self.rejected = self.scans = 0
+
+    def take_reports(self) -> None:
+        for r in self.core.reports:
+            for kind, k in r.kinds.items():
+                self.kinds[kind] = self.kinds.get(kind, 0) + k
+            self.rejected += r.rejected
+            self.scans += 1
+        self.core.reports.clear()
+
+    def window(self) -> dict:
+        graph = self.core._graph  # the benchmark is the evaluator: it may look inside
+        bias, sigma = [float("nan")] * 3, [float("nan")] * 3
+        if graph is not None and graph.bias_key is not None:
+            bias = graph.bias.tolist()
+            cov = np.asarray(graph.smoother.marginalCovariance(graph.bias_key))
+            sigma = np.sqrt(np.diag(cov)).tolist()
+        n = max(self.scans, 1)
+        out = {
+            "bias_c_m": bias,
+            "bias_sigma_m": sigma,
+            "bias_truth_c_m": self.truth,
+            "kinds_per_scan": {k: round(v / n, 2) for k, v in sorted(self.kinds.items())},
+            "rejected_per_scan": self.rejected / n,
+        }
+        self.kinds, self.rejected, self.scans = {}, 0, 0
+        return out
 
 
 def run(
@@ -91,15 +214,19 @@ def run(
     scan_rate_hz: float = 10.0,
     window_s: float = 0.0,
     on_window: Callable[[list[dict]], None] | None = None,
+    estimator: EstimatorConfig | None = None,
+    diagnose: bool = False,
 ) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         venue = Path(tmp)
         write_venue(venue, make_hall(seed=seed))
         model = MapModel.from_world(read_dxf(venue / "map.dxf"))
-        start = [200.0, 50.0, 0.0]
+        route = lane_loop(read_dxf(venue / "world.dxf").laser_segments(), model.bounds_m)
+        start = [float(route[0, 0]), float(route[0, 1]), 0.0]  # the route starts along +x
         config = SimConfig(venue=venue, seed=seed, start=start, scan_rate_hz=scan_rate_hz)
         robot = SimRobot(config, "r1", 0)
-    core = EstimatorCore("r1", model)
+    core = EstimatorCore("r1", model, estimator)
+    diag = Diagnostics(core, robot) if diagnose else None
     init = InitialPose(header=Header(stamp_ns=0), x_m=start[0], y_m=start[1], yaw_rad=start[2])
     init.covariance.extend(np.diag([0.01, 0.01, 0.001]).ravel().tolist())
     core.handle("sx/r1/initial_pose", init)
@@ -109,18 +236,22 @@ def run(
     busy_s, i = 0.0, 0
     windows: list[dict] = []
     # window buffers are slices of preallocated arrays too (lists of floats would grow the RSS)
-    err, n_err, w_scan, w_err, w_next = np.full(scans + 64, np.nan), 0, 0, 0, window_s
-    poses: dict[int, tuple[float, float]] = {}
+    err, n_err, w_scan, w_err, w_next = np.full((scans + 64, 4), np.nan), 0, 0, 0, window_s
+    poses: dict[int, tuple[float, float, float]] = {}
+    driver, estimate = PurePursuit(route), (start[0], start[1], start[2])
+    travel_m, last_xy = 0.0, (start[0], start[1])
     while core.scans_processed < scans:
-        # Loops of ~60 m: out along x and back, so the robot stays inside the hall for any length.
-        turn = 0.2 if (i // 600) % 2 else -0.2
-        robot.command(VelocityCommand(linear_mps=0.5, angular_radps=turn * math.sin(i / 30.0)))
+        robot.command(driver.command(estimate))
         i += 1
         for stream, msg in robot.advance(robot.stamp_ns + NS // 10):
+            if stream == "truth":
+                travel_m += math.dist(last_xy, (msg.x_m, msg.y_m))
+                last_xy = (msg.x_m, msg.y_m)
             if stream == "truth" and window_s:
                 est = poses.pop(msg.header.stamp_ns, None)  # the pose published for this instant
                 if est is not None:
-                    err[n_err % err.size] = math.hypot(est[0] - msg.x_m, est[1] - msg.y_m)
+                    dx, dy = est[0] - msg.x_m, est[1] - msg.y_m
+                    err[n_err % len(err)] = (math.hypot(dx, dy), dx, dy, wrap_angle(est[2] - msg.yaw_rad))
                     n_err += 1
                 continue
             if stream not in ("odom", "scan"):
@@ -131,15 +262,21 @@ def run(
             dt = time.perf_counter() - t0
             busy_s += dt
             for out in outputs:
-                poses = {out.msg.header.stamp_ns: (out.msg.x_m, out.msg.y_m)}
+                estimate = (out.msg.x_m, out.msg.y_m, out.msg.yaw_rad)
+                poses = {out.msg.header.stamp_ns: estimate}
             if core.scans_processed > before:
                 latency[n], cpu[n] = dt, time.thread_time() - c0
                 n += 1
                 if core.scans_processed % 250 == 0:
                     memory.append((core.scans_processed, rss_mb()))
+            if diag:
+                diag.take_reports()
         sim_s = robot.stamp_ns / NS
         if window_s and sim_s >= w_next and n > w_scan:
             window = _window(n, sim_s, latency[w_scan:n], cpu[w_scan:n], _ring(err, w_err, n_err))
+            if diag:
+                window["diagnostics"] = diag.window()
+            window.update(laps=driver.laps, true_travel_m=travel_m, true_xy_m=list(last_xy))
             windows.append(window)
             w_scan, w_err, w_next = n, n_err, w_next + window_s
             if on_window:
@@ -180,6 +317,8 @@ def run(
         },
         "scan_rate_hz": scan_rate_hz,
         "sim_hours": robot.stamp_ns / NS / 3600,
+        "route": {"length_m": _length_m(route), "laps": driver.laps},
+        "true_travel_m": travel_m,
         "windows": windows,
         "python": platform.python_version(),
         "machine": platform.machine(),
@@ -255,7 +394,24 @@ def global_init(seeds: list[int], poses: int, turn: bool, min_clearance_m: float
                         "chosen_right": result.chosen is not None and rank == 0,
                         "ambiguous": result.ambiguous,
                         "cpu_s": result.cpu_s,
+                        "budget_hit": result.budget_hit,
                         "reason": result.reason,
+                        # the best few: (m, deg) from the truth, score, m from the best, score sans through
+                        "top": [
+                            [
+                                round(m, 3),
+                                round(deg, 2),
+                                round(h.score, 4),
+                                round(
+                                    math.dist(
+                                        (h.x_m, h.y_m), (result.hypotheses[0].x_m, result.hypotheses[0].y_m)
+                                    ),
+                                    3,
+                                ),
+                                round(h.hit_score, 4),
+                            ]
+                            for (m, deg), h in zip(errs[:4], result.hypotheses[:4], strict=True)
+                        ],
                     }
                 )
                 r = rows[-1]
@@ -279,12 +435,28 @@ def global_init(seeds: list[int], poses: int, turn: bool, min_clearance_m: float
         "chosen_right": sum(r["chosen_right"] for r in chosen),
         "chosen_wrong": sum(not r["chosen_right"] for r in chosen),
         "not_chosen": len(rows) - len(chosen),
+        "budget_hit": sum(r["budget_hit"] for r in rows),
         "cpu_s": {"p50": float(np.median(cpu)), "max": float(cpu.max()), "mean": float(cpu.mean())},
         "field_build_cpu_s": {"mean": float(np.mean(build_cpu)), "max": float(np.max(build_cpu))},
         "load_average_1min": os.getloadavg()[0],
         "config": dataclasses.asdict(GlobalInitConfig()),
         "rows": rows,
     }
+
+
+def _config(settings: list[str]) -> EstimatorConfig:
+    """An estimator configuration from KEY=VALUE strings (values parsed as JSON, e.g. false, 0.5)."""
+    fields = {f.name for f in dataclasses.fields(EstimatorConfig)}
+    values = {}
+    for item in settings:
+        key, sep, raw = item.partition("=")
+        if not sep or key not in fields:
+            raise ValueError(f"{item!r}: expected KEY=VALUE with KEY one of the [estimator] settings")
+        try:
+            values[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            raise ValueError(f"{item!r}: the value is not a number, true/false or a quoted string") from None
+    return EstimatorConfig(**values)
 
 
 def main() -> None:
@@ -301,6 +473,10 @@ def main() -> None:
     p.add_argument("--poses", type=int, default=10, help="random true poses per seed (--global-init)")
     p.add_argument("--turn", action="store_true", help="turn in place, 6 scans (--global-init)")
     p.add_argument("--clearance-m", type=float, default=1.0, help="true poses this far from anything")
+    p.add_argument("--diagnose", action="store_true", help="per window: range-bias variable, measurements")
+    p.add_argument(
+        "--set", action="append", default=[], metavar="KEY=VALUE", help="an [estimator] setting (repeatable)"
+    )
     args = p.parse_args()
     if args.global_init:
         seeds = [int(v) for v in args.global_init.split(",")]
@@ -308,7 +484,8 @@ def main() -> None:
         print(
             f"{out['poses']} poses: truth among hypotheses {out['truth_among_hypotheses']}, chosen "
             f"{out['chosen']} (right {out['chosen_right']}, wrong {out['chosen_wrong']}), not chosen "
-            f"{out['not_chosen']}; CPU p50 {out['cpu_s']['p50']:.2f} s max {out['cpu_s']['max']:.2f} s; "
+            f"{out['not_chosen']}, budget hit {out['budget_hit']};"
+            f" CPU p50 {out['cpu_s']['p50']:.2f} s max {out['cpu_s']['max']:.2f} s; "
             f"fields {out['field_build_cpu_s']['mean']:.2f} s; load {out['load_average_1min']:.1f}"
         )
         if args.json:
@@ -325,7 +502,12 @@ def main() -> None:
             partial = {"partial": True, "scans_target": scans, "windows": windows}
             args.json.write_text(json.dumps(partial, indent=2))
 
-    out = run(scans, args.seed, args.scan_rate_hz, args.window_min * 60, on_window)
+    try:
+        config = _config(args.set)
+    except ValueError as e:
+        p.error(f"--set: {e}")
+    out = run(scans, args.seed, args.scan_rate_hz, args.window_min * 60, on_window, config, args.diagnose)
+    out["estimator_settings"] = args.set
     out["wall_s"] = time.monotonic() - wall0
     lat = out["latency_ms"]
     mem = out["rss_mb"]

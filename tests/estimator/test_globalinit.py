@@ -7,6 +7,7 @@ search: CAD error, moved sliding walls, material and leaned objects that are not
 from __future__ import annotations
 
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -18,7 +19,7 @@ from sextant.drivers.sim.venues.hall import PILLAR_SHAPES, make_hall
 from sextant.schemas import Header, InitialPose, VelocityCommand
 from sextant.schemas.estimation_pb2 import GlobalInitResult
 from sextant.services.estimator.core import EstimatorCore
-from sextant.services.estimator.globalinit import GlobalSearch, Rays, movable_walls
+from sextant.services.estimator.globalinit import GlobalInitConfig, GlobalSearch, Rays, movable_walls
 from sextant.services.estimator.laser import Mount, OdomTrack, scan_beams
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.world.geometry import wrap_angle
@@ -216,3 +217,48 @@ def test_a_bad_request_is_answered_with_its_reason(tmp_path: Path) -> None:
     assert len(answers) == 1 and answers[0].chosen == -1
     assert "region_m" in answers[0].reason and "3 values" in answers[0].reason
     assert not [o for o in outs if o.stream == "pose"]  # no pose without a start
+
+
+def test_a_search_over_its_cpu_budget_answers_with_what_it_has(hall) -> None:
+    """A budget too small for every heading: the search stops early, says so, and does not choose
+    unless the best leads by ``partial_margin`` (the untried headings may hold the truth)."""
+    venue, world, _ = hall
+    given = read_dxf(venue / "map.dxf")
+    model = MapModel.from_world(given)
+    config = GlobalInitConfig(cpu_budget_s=0.01, heading_chunk=4)
+    search = GlobalSearch(model, config, movable=movable_walls(given, model))
+    truth = open_floor_poses(world, search, 1, seed=9)[0]
+    result = search.search(views(venue, truth, seed=3, turn=True))
+    assert result.budget_hit, result.reason
+    match = re.search(r"hit the CPU budget of 0.01 s: (\d+) of (\d+) headings searched", result.reason)
+    assert match and 0 < int(match[1]) < int(match[2]), result.reason
+    assert result.hypotheses
+    if result.chosen is not None:
+        assert result.hypotheses[0].score - result.hypotheses[1].score >= config.partial_margin
+    unhurried = GlobalSearch(model, movable=movable_walls(given, model)).search(views(venue, truth, 3, True))
+    assert not unhurried.budget_hit and "budget" not in unhurried.reason, unhurried.reason
+
+
+@pytest.mark.parametrize(
+    ("field", "value"), [("cpu_budget_s", 0.0), ("coarse_budget_share", 1.5), ("heading_chunk", 0)]
+)
+def test_a_bad_budget_is_refused_by_name(field: str, value: float) -> None:
+    with pytest.raises(ValueError, match=field):
+        GlobalInitConfig(**{field: value}).validate()
+
+
+def test_an_object_drawn_but_not_there_does_not_make_the_mirror_image_win(tmp_path: Path) -> None:
+    """The map draws a wall beside the robot that the world lacks: the true pose's beams pass through it
+    and are penalised, the hall's mirror image is not; that must not become a (wrong) choice."""
+    venue = symmetric_hall(tmp_path / "sym")
+    truth = np.array([30.0, 18.0, 0.4])
+    mirror = np.array([100.0 - truth[0], 40.0 - truth[1], float(wrap_angle(truth[2] + math.pi))])
+    box = feature(FeatureKind.WALL, list(rectangle(32.0, 18.5, 32.5, 20.5)))
+    world = read_dxf(venue / "world.dxf")
+    write_dxf(WorldMap((*world.features, box), world.grid_points_m), venue / "map.dxf")
+    search = GlobalSearch(MapModel.from_world(read_dxf(venue / "map.dxf")))
+    result = search.search(views(venue, truth, seed=1))
+    best = result.hypotheses[0]
+    assert near(best, mirror), (best, result.reason)  # the penalty alone ranks the mirror first
+    assert result.chosen is None and "without the penalty" in result.reason, result.reason
+    assert any(near(h, truth) for h in result.hypotheses)

@@ -21,8 +21,18 @@ best, choosing one only when it is clearly better than the next.
    through a drawn surface before its end (found by sphere tracing the distance field) -1: it
    contradicts the map, which clutter never does.
 6. **Answer.** Distinct hypotheses (``distinct_m``/``distinct_rad`` apart) best first, with scores;
-   the best is chosen only when it leads the next distinct one by ``margin`` (mean beam score);
-   otherwise the answer is ambiguous and the operator picks one (or clicks).
+   the best is chosen only when it leads the next distinct one by ``margin`` (mean beam score), and
+   also every other local maximum nearer than that but more than ``resolve_m``/``resolve_rad`` away
+   (a pose that slides along a row of pillars is not known to the 0.2 m a start needs); otherwise the
+   answer is ambiguous and the operator picks one (or clicks). A wrong choice costs more than a click,
+   so the best must also lead without the through penalty (``hit_margin``): an object drawn in the map
+   but not standing there penalises the true pose, and the hall's mirror image can then win.
+
+The search has a CPU budget (``cpu_budget_s``): the coarse stage takes headings in an interleaved
+order (bit-reversed: the headings tried so far always spread over the whole set) until
+``coarse_budget_share`` of it is spent, and the later stages thin their candidates once it is over.
+A search cut short says so in its reason, and chooses only with a lead of ``partial_margin``: the
+headings it did not try may hold the truth.
 """
 
 from __future__ import annotations
@@ -34,7 +44,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, signal
+from scipy import fft as sp_fft
+from scipy import ndimage
 
 from sextant.schemas import Header, InitialPose, LaserScan
 from sextant.schemas.estimation_pb2 import GlobalInitResult
@@ -97,6 +108,21 @@ class GlobalInitConfig:
     """A best hypothesis scoring less: nothing fits."""
     sparse_points: int = 48
     """Up to this many coarse points are correlated by shifted sums, more by FFT."""
+    resolve_m: float = 0.25
+    resolve_rad: float = math.radians(2.0)
+    """Local maxima farther apart than this are different answers, even within ``distinct_m``."""
+    cpu_budget_s: float = 3.0
+    """CPU seconds a search may take; past it, it answers with what it has and says so."""
+    coarse_budget_share: float = 0.6
+    """The share of the budget the coarse stage may take (the fine stages cost under a second)."""
+    partial_margin: float = 0.2
+    """The lead a search cut short by the budget needs to choose."""
+    hit_margin: float = 0.02
+    """The chosen pose's lead, without the through penalty, over every other hypothesis: a map with an
+    object drawn that is not there (or a wall drawn where it does not stand) penalises the true pose's
+    beams, and the hall's mirror image of the true pose, free of that, scores better."""
+    heading_chunk: int = 16
+    """Headings correlated per FFT batch (the budget is checked between batches)."""
 
     def validate(self) -> None:
         for name in ("cell_m", "coarse_cell_m", "coarse_sigma_m", "coarse_max_range_m", "sigma_m"):
@@ -106,6 +132,13 @@ class GlobalInitConfig:
             raise ValueError("global initialisation: coarse_cell_m must not be finer than cell_m")
         if self.keep < 1 or self.candidates < 1 or self.coarse_points < 3 or self.fine_points < 3:
             raise ValueError("global initialisation: keep, candidates and point counts must be positive")
+        for name, ok in (
+            ("cpu_budget_s", self.cpu_budget_s > 0),
+            ("coarse_budget_share", 0 < self.coarse_budget_share <= 1),
+            ("heading_chunk", self.heading_chunk >= 1),
+        ):
+            if not ok:
+                raise ValueError(f"global initialisation: {name} out of range: {getattr(self, name)}")
 
 
 @dataclass(frozen=True)
@@ -115,6 +148,8 @@ class Hypothesis:
     yaw_rad: float
     score: float
     """Mean beam score in [-through_penalty, 1]."""
+    hit_score: float = math.nan
+    """The same without the penalty for beams through drawn surfaces, in [0, 1]."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +160,8 @@ class GlobalResult:
     """The best, when it is clearly better than the next; None when ambiguous or nothing fits."""
     reason: str
     cpu_s: float
+    budget_hit: bool = False
+    """The search ran out of its CPU budget and answered with what it had."""
 
     @property
     def ambiguous(self) -> bool:
@@ -335,6 +372,7 @@ class GlobalSearch:
         self._coarse_free = blocks.max(axis=(1, 3)) >= cfg.clearance_m
         self._bins = 180
         self._map_dirs = _map_directions(model, self._bins)
+        self._like_fft: tuple[tuple[int, int], np.ndarray] | None = None  # (FFT shape, the field's rfft2)
 
     # --- the search
     def search(
@@ -348,12 +386,15 @@ class GlobalSearch:
         if len(rays) < 10:
             return GlobalResult((), None, f"only {len(rays)} valid beams: nothing to match", 0.0)
         headings = self._headings(rays)
-        poses = self._coarse(rays, headings, region_m)
+        coarse_deadline = c0 + cfg.coarse_budget_share * cfg.cpu_budget_s
+        poses, tried = self._coarse(rays, headings, region_m, coarse_deadline)
         if not len(poses):
             return GlobalResult((), None, "no free space to search in the region", time.process_time() - c0)
         fine = rays.subset(min(cfg.fine_points * rays.scans, cfg.max_fine_points), cfg.voxel_m)
         for i, level in enumerate(cfg.levels):  # coarse to fine: fewer points and fewer poses first
             last = i == len(cfg.levels) - 1
+            if time.process_time() - c0 > cfg.cpu_budget_s:  # over budget: only the best few go on
+                poses = poses[: cfg.per_scan_candidates]
             pts = fine.end_m if last else fine.subset(cfg.fine_points // (len(cfg.levels) - i)).end_m
             poses = self._refine(poses, pts, [level])
             if not last:
@@ -362,12 +403,49 @@ class GlobalSearch:
         poses = self._in_free_space(poses, region_m)
         if rays.scans > 1:  # the best by the odometry's alignment of the scans go on to the per-scan fit
             poses = poses[np.argsort(-self.beam_score(poses, fine))[: cfg.per_scan_candidates]]
-        poses, score = self._per_scan(poses, fine)
-        hyps = _distinct(poses, score, cfg.distinct_m, cfg.distinct_rad, cfg.keep)
-        chosen, reason = self._choose(hyps, len(fine))
-        return GlobalResult(tuple(hyps), chosen, reason, time.process_time() - c0)
+        poses, score, hit = self._per_scan(poses, fine)
+        hyps = _distinct(poses, score, hit, cfg.distinct_m, cfg.distinct_rad, cfg.keep)
+        hyps = self._with_rivals(hyps, poses, score, hit)
+        partial = tried < len(headings)
+        chosen, reason = self._choose(hyps, len(fine), cfg.partial_margin if partial else cfg.margin)
+        cpu_s = time.process_time() - c0
+        hit = partial or cpu_s > cfg.cpu_budget_s
+        if hit:
+            budget = f"hit the CPU budget of {cfg.cpu_budget_s:g} s"
+            reason += f" ({budget}: {tried} of {len(headings)} headings searched)"
+        return GlobalResult(tuple(hyps), chosen, reason, cpu_s, hit)
 
-    def _choose(self, hyps: list[Hypothesis], rays: int) -> tuple[Hypothesis | None, str]:
+    def _with_rivals(
+        self, hyps: list[Hypothesis], poses: np.ndarray, score: np.ndarray, hit: np.ndarray
+    ) -> list[Hypothesis]:
+        """The hypotheses with the best's two rivals added, if not among them, for the choice to weigh.
+
+        The near rival: the best other pose within ``distinct_m`` (which ``_distinct`` hides) but more
+        than ``resolve_m`` (or ``resolve_rad``) away: the best is then not known along that direction
+        (a row of pillars seen side on, a long wall). The hit rival: the pose with the best score
+        without the through penalty, more than ``resolve_m`` away: where the map draws something that is
+        not there, the true pose's beams are penalised and it may fall out of the list.
+        """
+        cfg = self.config
+        if not hyps:
+            return hyps
+        best = hyps[0]
+        dist_m = np.hypot(poses[:, 0] - best.x_m, poses[:, 1] - best.y_m)
+        turn = np.abs(wrap_angle(poses[:, 2] - best.yaw_rad))
+        other = (dist_m > cfg.resolve_m) | (turn > cfg.resolve_rad)
+        near = other & (dist_m < cfg.distinct_m) & (turn < cfg.distinct_rad)
+        rivals: list[Hypothesis] = []
+        for mask, key in ((near, score), (other, hit)):
+            if not mask.any():
+                continue
+            i = np.flatnonzero(mask)[np.argmax(key[mask])]
+            rival = Hypothesis(*(float(v) for v in poses[i]), float(score[i]), float(hit[i]))
+            if all(math.dist((h.x_m, h.y_m), (rival.x_m, rival.y_m)) > cfg.resolve_m for h in hyps + rivals):
+                rivals.append(rival)
+        kept = hyps[: max(1, cfg.keep - len(rivals))]  # the rivals stay in the list: they stop a choice
+        return sorted([*kept, *rivals], key=lambda h: -h.score)
+
+    def _choose(self, hyps: list[Hypothesis], rays: int, margin: float) -> tuple[Hypothesis | None, str]:
         cfg = self.config
         if rays < cfg.min_rays_to_choose and hyps:
             return (
@@ -377,10 +455,17 @@ class GlobalSearch:
         if not hyps or hyps[0].score < cfg.min_score:
             best = hyps[0].score if hyps else float("nan")
             return None, f"nothing fits: best score {best:.3f} < {cfg.min_score}"
-        if len(hyps) > 1 and hyps[0].score - hyps[1].score < cfg.margin:
-            close = sum(h.score > hyps[0].score - cfg.margin for h in hyps)
+        if len(hyps) > 1 and hyps[0].score - hyps[1].score < margin:
+            close = sum(h.score > hyps[0].score - margin for h in hyps)
             return None, (
-                f"ambiguous: {close} distinct poses within {cfg.margin} of the best score {hyps[0].score:.3f}"
+                f"ambiguous: {close} distinct poses within {margin:g} of the best score {hyps[0].score:.3f}"
+            )
+        rival_hit = max((h.hit_score for h in hyps[1:]), default=-math.inf)
+        if hyps[0].hit_score - rival_hit < cfg.hit_margin:
+            return None, (
+                "ambiguous: without the penalty for beams through drawn surfaces (which an object drawn"
+                f" but not there also earns) another pose explains the beams as well ({rival_hit:.3f}"
+                f" against {hyps[0].hit_score:.3f})"
             )
         if hyps[0].score < cfg.choose_min_score:
             return None, f"ambiguous: the best explains the beams too little to choose ({hyps[0].score:.3f})"
@@ -416,22 +501,37 @@ class GlobalSearch:
         return np.unique(np.round(wrap_angle(np.concatenate(out)), 6))
 
     def _coarse(
-        self, rays: Rays, headings: np.ndarray, region_m: tuple[float, float, float, float] | None
-    ) -> np.ndarray:
-        """The best local maxima of the end-point correlation over translations, for every heading."""
+        self,
+        rays: Rays,
+        headings: np.ndarray,
+        region_m: tuple[float, float, float, float] | None,
+        deadline_cpu_s: float = math.inf,
+    ) -> tuple[np.ndarray, int]:
+        """The best local maxima of the end-point correlation over translations, for every heading
+        tried before the process CPU clock passes ``deadline_cpu_s`` (at least one batch); and how many
+        headings were tried (interleaved, so that any number of them spreads over all)."""
         cfg = self.config
         cell = self._coarse_cell_m
+        free = self._coarse_free & self._region_mask(region_m)
         near = np.hypot(*(rays.end_m - rays.origin_m).T) < cfg.coarse_max_range_m
         near_rays = rays.take(np.flatnonzero(near)) if near.sum() >= cfg.coarse_points // 2 else rays
         pts = near_rays.subset(cfg.coarse_points, cell).end_m
         pad = math.ceil(np.hypot(*pts.T).max() / cell) + 1
-        kernels = np.zeros((len(headings), 2 * pad + 1, 2 * pad + 1), np.float32)
-        for h, yaw in enumerate(headings):
-            c, s = math.cos(yaw), math.sin(yaw)
-            q = np.round((pts @ np.array([[c, s], [-s, c]])) / cell).astype(int) + pad
-            np.add.at(kernels[h], (q[:, 0], q[:, 1]), 1.0)
-        score = self._correlate(kernels, pad) / len(pts)
-        free = self._coarse_free & self._region_mask(region_m)
+        order = _interleaved(len(headings))
+        parts: dict[int, np.ndarray] = {}
+        for start in range(0, len(order), cfg.heading_chunk):
+            if parts and time.process_time() > deadline_cpu_s:
+                break
+            chunk = order[start : start + cfg.heading_chunk]
+            kernels = np.zeros((len(chunk), 2 * pad + 1, 2 * pad + 1), np.float32)
+            for h, yaw in enumerate(headings[chunk]):
+                c, s = math.cos(yaw), math.sin(yaw)
+                q = np.round((pts @ np.array([[c, s], [-s, c]])) / cell).astype(int) + pad
+                np.add.at(kernels[h], (q[:, 0], q[:, 1]), 1.0)
+            parts.update(zip(chunk.tolist(), self._correlate(kernels, pad), strict=True))
+        tried = np.array(sorted(parts))
+        headings = headings[tried]  # in order again: the peak filter below looks at neighbouring headings
+        score = np.stack([parts[int(h)] for h in tried]) / len(pts)
         score = np.where(free[None], score, -np.inf)
         peak = score == ndimage.maximum_filter(
             score, size=3, mode=("nearest", "constant", "constant"), cval=-np.inf
@@ -439,19 +539,22 @@ class GlobalSearch:
         peak &= np.isfinite(score)
         idx = np.argwhere(peak)
         if not len(idx):
-            return np.zeros((0, 3))
+            return np.zeros((0, 3)), len(tried)
         best = idx[np.argsort(-score[peak])[: cfg.candidates]]
         xy = self.field.origin_m + (best[:, 1:] + 0.5) * cell
-        return np.column_stack([xy, headings[best[:, 0]]])
+        return np.column_stack([xy, headings[best[:, 0]]]), len(tried)
 
     def _correlate(self, kernels: np.ndarray, pad: int) -> np.ndarray:
         """score[h, t] = sum_q K_h[q] L[t + q] for every heading h and coarse cell t."""
         like = self._coarse_like
-        if np.count_nonzero(kernels[0]) > self.config.sparse_points:
-            # a correlation is a convolution with the flipped kernel
-            stack = np.broadcast_to(like, (len(kernels), *like.shape))
-            return signal.fftconvolve(stack, kernels[:, ::-1, ::-1], mode="same", axes=(1, 2))
         nx, ny = like.shape
+        if np.count_nonzero(kernels[0]) > self.config.sparse_points:
+            # a correlation is a convolution with the flipped kernel; the field's transform is made once
+            shape = (sp_fft.next_fast_len(nx + 2 * pad, True), sp_fft.next_fast_len(ny + 2 * pad, True))
+            if self._like_fft is None or self._like_fft[0] != shape:
+                self._like_fft = (shape, sp_fft.rfft2(like, shape))
+            full = sp_fft.irfft2(sp_fft.rfft2(kernels[:, ::-1, ::-1], shape) * self._like_fft[1], shape)
+            return full[:, pad : pad + nx, pad : pad + ny]
         padded = np.zeros((nx + 2 * pad, ny + 2 * pad), np.float32)
         padded[pad : pad + nx, pad : pad + ny] = like
         out = np.zeros((len(kernels), nx, ny), np.float32)
@@ -487,13 +590,18 @@ class GlobalSearch:
 
     def beam_score(self, poses: np.ndarray, rays: Rays) -> np.ndarray:
         """Mean beam score: up to 1 for an end on a drawn surface, 0 in free space, -penalty through one."""
+        hit, through = self.beam_parts(poses, rays)
+        return hit - self.config.through_penalty * through
+
+    def beam_parts(self, poses: np.ndarray, rays: Rays) -> tuple[np.ndarray, np.ndarray]:
+        """Per pose: the mean end score (up to 1 on a drawn surface), the fraction of beams through one."""
         cfg = self.config
         origin, end = _transform(poses, rays.origin_m), _transform(poses, rays.end_m)
         hit = np.exp(-0.5 * (self.field.distance(end) / cfg.sigma_m) ** 2)
         # a sliding wall stands somewhere near where it is drawn: a beam ending there is half explained
         hit = np.maximum(hit, cfg.movable_score * self.field.near_movable(end, cfg.movable_within_m))
         through = self._passes_surface(origin, end)
-        return (hit - cfg.through_penalty * through).mean(axis=1)
+        return hit.mean(axis=1), through.mean(axis=1)
 
     def _passes_surface(self, origin: np.ndarray, end: np.ndarray, max_steps: int = 96) -> np.ndarray:
         """Whether a drawn surface lies on each ray more than ``through_tol_m`` before its end."""
@@ -520,12 +628,14 @@ class GlobalSearch:
             active &= t < stop
         return hit.reshape(shape)
 
-    def _per_scan(self, poses: np.ndarray, rays: Rays) -> tuple[np.ndarray, np.ndarray]:
+    def _per_scan(self, poses: np.ndarray, rays: Rays) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Each scan's pose refined on its own from the hypothesis and the odometry (which is not exact
-        in a turn), then the mean beam score over all of them; the first scan's poses and the scores."""
+        in a turn), then the mean beam score over all of them; the first scan's poses, the scores and
+        the scores without the through penalty."""
         if rays.scans == 1:
-            return poses, self.beam_score(poses, rays)
-        total, first = np.zeros(len(poses)), poses
+            hit, through = self.beam_parts(poses, rays)
+            return poses, hit - self.config.through_penalty * through, hit
+        total, hits, first = np.zeros(len(poses)), np.zeros(len(poses)), poses
         for k in range(rays.scans):
             own = rays.take(np.flatnonzero(rays.scan == k))
             if not len(own):
@@ -534,10 +644,12 @@ class GlobalSearch:
             local = Rays(
                 own.local_origin_m, own.local_end_m, own.local_origin_m, own.local_end_m, own.scan, rays.rel
             )
-            total += self.beam_score(pk, local) * len(own)
+            hit, through = self.beam_parts(pk, local)
+            total += (hit - self.config.through_penalty * through) * len(own)
+            hits += hit * len(own)
             if k == 0:
                 first = pk
-        return first, total / len(rays)
+        return first, total / len(rays), hits / len(rays)
 
     def _refine(
         self, poses: np.ndarray, pts_r: np.ndarray, levels: Sequence[tuple[float, float, float]]
@@ -558,6 +670,13 @@ class GlobalSearch:
         return poses
 
 
+def _interleaved(n: int) -> np.ndarray:
+    """0 .. n-1 in bit-reversed order: every prefix is spread evenly over the whole range."""
+    bits = max(1, (n - 1).bit_length())
+    keys = [int(f"{i:0{bits}b}"[::-1], 2) for i in range(n)]
+    return np.argsort(keys, kind="stable")
+
+
 def _transform(poses: np.ndarray, pts_r: np.ndarray) -> np.ndarray:
     """Points (N, 2) in the robot frame to the map frame from each pose (K, 3): (K, N, 2)."""
     c, s = np.cos(poses[:, 2])[:, None], np.sin(poses[:, 2])[:, None]
@@ -567,7 +686,7 @@ def _transform(poses: np.ndarray, pts_r: np.ndarray) -> np.ndarray:
 
 
 def _distinct(
-    poses: np.ndarray, score: np.ndarray, distinct_m: float, distinct_rad: float, keep: int
+    poses: np.ndarray, score: np.ndarray, hit: np.ndarray, distinct_m: float, distinct_rad: float, keep: int
 ) -> list[Hypothesis]:
     """The best ``keep`` poses, best first, none within ``distinct_m`` and ``distinct_rad`` of a better."""
     out: list[int] = []
@@ -582,7 +701,7 @@ def _distinct(
         if len(out) == keep:
             break
     return [
-        Hypothesis(float(p[0]), float(p[1]), float(p[2]), float(score[i]))
+        Hypothesis(float(p[0]), float(p[1]), float(p[2]), float(score[i]), float(hit[i]))
         for i, p in zip(out, poses[out], strict=True)
     ]
 
