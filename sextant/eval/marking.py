@@ -51,6 +51,7 @@ from sextant.schemas import (
 from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.services.mission.core import COMMAND_STREAM, MissionConfig, MissionCore, Phase
+from sextant.services.mission.mapcheck import MapCheckConfig, MapSurfaces
 from sextant.services.mission.marking import run_up
 from sextant.services.mission.plan import plan, route_length_m
 from sextant.world.map import read_dxf
@@ -60,6 +61,8 @@ HELP = "hall marking: the whole mission in the simulator, marks vs truth (issue 
 log = logging.getLogger(__name__)
 
 QUICK_POINTS = 50
+PROGRESS_S = 600
+"""A progress line in the log every this many simulated seconds."""
 TICK_NS = NS // 20
 INITIAL_CLICK_M = 0.10
 """The operator's click on the map is this far off (position), and"""
@@ -211,14 +214,18 @@ def run_mission(
     poses: PoseSource | None = None,
     time_limit_s: float = 3600.0,
     robot: str = "r1",
+    map_check: bool = True,
 ) -> MarkingRun:
     """Run the mission core against the simulated robot in lock-step until done or ``time_limit_s``.
 
-    ``poses`` defaults to the labelled noisy truth (3 mm); ``start`` to :func:`operator_start`."""
+    ``poses`` defaults to the labelled noisy truth (3 mm); ``start`` to :func:`operator_start`;
+    ``map_check``: the mission checks each mark's scan against the venue's ``map.dxf``."""
     t0 = 1_700_000_000 * NS
     start = start or operator_start(points, config)
     sim = SimRobot(SimConfig(venue=venue, start=start, seed=seed), robot, t0)
-    core = MissionCore(robot, config or MissionConfig(), points, "eval")
+    cfg = config or MissionConfig()
+    surfaces = MapSurfaces(read_dxf(venue / "map.dxf"), cfg.map_check.sample_m) if map_check else None
+    core = MissionCore(robot, cfg, points, "eval", surfaces)
     poses = poses or NoisyTruthPose(robot, seed=seed + 7)
     run = MarkingRun(points, pose_label=poses.label, core=core)
     start_cmd = MissionCommand(state=MissionState.MISSION_STATE_RUNNING)
@@ -237,10 +244,27 @@ def run_mission(
                 _dispatch(core.handle(f"sx/{robot}/{stream}", msg), sim, run)
             for pose in poses.feed(stream, msg):
                 _dispatch(core.handle(f"sx/{robot}/pose", pose), sim, run)
+        if (t - t0) % (PROGRESS_S * NS) == 0:
+            _log_progress(run, (t - t0) / NS)
     run.mission_time_s = (t - t0) / NS
     run.finished = core.phase == Phase.DONE
     run.points = core.points
     return run
+
+
+def _log_progress(run: MarkingRun, sim_s: float) -> None:
+    """A long run says how far it got (a run cut short still leaves its figures in the log)."""
+    errors = np.array(list(mark_errors_m(run).values())).reshape(-1, 2)
+    mean_mm = float(np.hypot(errors[:, 0], errors[:, 1]).mean() * 1e3) if len(errors) else math.nan
+    failed = sum(1 for r in run.results if not r.marked)
+    log.info(
+        "%.0f s simulated: %d marked (mean error %.1f mm), %d failed, %.0f m driven",
+        sim_s,
+        len(errors),
+        mean_mm,
+        failed,
+        run.route_m,
+    )
 
 
 def _dispatch(outputs, sim: SimRobot, run: MarkingRun) -> None:
@@ -331,6 +355,7 @@ def metrics(run: MarkingRun) -> dict[str, Any]:
         "route_m": run.route_m,
         "finished": run.finished,
         "marks": _marks(run, errors),
+        "retries_by_reason": dict(sorted(run.core.retries.items())) if run.core else {},
         "time_by_activity_s": dict(sorted(run.core.time_s.items())) if run.core else {},
         "odometry_m_by_activity": dict(sorted(run.core.route_m.items())) if run.core else {},
     }
@@ -431,6 +456,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="planned",
         help="mark in the planned block order (`sextant mission plan`, the first block first) or the file's",
     )
+    parser.add_argument(
+        "--map-check",
+        choices=["on", "off"],
+        default="on",
+        help="the mission checks each mark's scan against map.dxf (refuses when they disagree)",
+    )
     parser.add_argument("--time-limit-h", type=float, default=5.0, help="simulated hours per seed")
     parser.add_argument("--json", type=Path, required=True, help="write the metrics here (plots beside)")
 
@@ -490,7 +521,13 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
     else:
         poses = NoisyTruthPose("r1", args.sigma_mm / 1e3, seed=seed + 7)
     return run_mission(
-        venue, points, start=start, seed=seed, poses=poses, time_limit_s=args.time_limit_h * 3600
+        venue,
+        points,
+        start=start,
+        seed=seed,
+        poses=poses,
+        time_limit_s=args.time_limit_h * 3600,
+        map_check=args.map_check == "on",
     )
 
 
@@ -520,6 +557,7 @@ def _conditions(
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
         "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
         "mission": dataclasses.asdict(MissionConfig()),
+        "map_check": dataclasses.asdict(MapCheckConfig()) if args.map_check == "on" else "off",
         "git_commit": git_commit(),
         "wall_clock_s": wall_s,
         "machine": "shared, loaded (2 cores, several jobs): wall clock is not a benchmark",

@@ -82,3 +82,36 @@ def test_points_on_one_line_are_entered_moving_and_sooner(hall: Path):
         flying.core.time_s,
         standing.core.time_s,
     )
+
+
+class OffsetPose(NoisyTruthPose):
+    """A wrong estimate that claims to be good: the truth shifted by ``offset_m``, localised, with the
+    noisy truth's small covariance (as an estimator converged beside the truth would say)."""
+
+    def __init__(self, offset_m: tuple[float, float], seed: int) -> None:
+        super().__init__("r1", seed=seed)
+        self.offset_m = offset_m
+
+    def estimate(self, truth):
+        pose = super().estimate(truth)
+        pose.x_m += self.offset_m[0]
+        pose.y_m += self.offset_m[1]
+        return pose
+
+
+def test_a_wrong_but_localised_estimate_prints_nothing_where_the_laser_disagrees(hall: Path):
+    points = first_coords(read_mission(hall / "mission.xml"), 2)
+    ids = {p.id for p in points if p.is_coord}
+    fooled = run_mission(hall, points, seed=6, poses=OffsetPose((0.2, 0.2), 9), map_check=False)
+    errors = np.array([mark_errors_m(fooled)[i] for i in ids if i in mark_errors_m(fooled)])
+    assert len(errors) == 2 and np.hypot(errors[:, 0], errors[:, 1]).min() > 0.2  # the gate alone is fooled
+
+    checked = run_mission(hall, points, seed=6, poses=OffsetPose((0.2, 0.2), 9), time_limit_s=900)
+    assert checked.finished
+    assert not mark_errors_m(checked), mark_errors_m(checked)  # nothing printed in the wrong place
+    assert all(not r.marked and "disagrees with the map" in r.failure_reason for r in checked.results)
+    assert checked.core is not None and checked.core.retries.get("map check", 0) >= 2
+
+    honest = run_mission(hall, points, seed=6, poses=NoisyTruthPose("r1", seed=9), time_limit_s=600)
+    assert metrics(honest)["points_marked"] == 2  # and a right estimate passes the check
+    assert honest.core is not None and "map check" not in honest.core.retries

@@ -9,7 +9,9 @@ bumpers start a recovery. Each COORD point goes through
 Before each mark the robot waits, standing aligned at the run-up start, until the estimate has
 *settled*: the estimator says localised, the pose passes the gate, and the correction the estimator
 applies to where the robot stands drifts less than ``settle_drift_m``, all for ``settle_s`` in a row
-(:class:`SettleWatch`). Driving with a good estimate this holds already on arrival; it matters after
+(:class:`SettleWatch`), and, given the map, the latest scan put where the estimate says the laser
+was fits the map's walls and pillars (:mod:`~sextant.services.mission.mapcheck`; checked again at
+the trigger). Driving with a good estimate this holds already on arrival; it matters after
 the operator's first click, after localisation was lost, and in poorly seen places. Standing still
 teaches the estimator nothing new (one view of the same walls; with a 180 degree laser facing away
 from a corner the uncertainty even grows), turning does: after ``settle_still_s`` the robot *looks
@@ -56,6 +58,7 @@ from sextant.schemas import (
 from sextant.services.bus.core import Output
 from sextant.services.mission import alerts
 from sextant.services.mission.grid import GridConfig, OccupancyGrid
+from sextant.services.mission.mapcheck import MapCheckConfig, MapFit, MapSurfaces, fit_scan, scan_points
 from sextant.services.mission.marking import (
     GateDecision,
     MarkingConfig,
@@ -126,9 +129,14 @@ class MissionConfig:
     """Lined up: this close to the run-up's line and its heading."""
     approach_decel_mps2: float = 0.25
     """Braking planned into a run-up (the base brakes at 0.3 m/s^2)."""
+    map_path: str = ""
+    """The map (DXF) the laser is checked against before each mark ("" = no check; see ``mapcheck``)."""
+    scan_max_age_s: float = 0.5
+    """With a map, a mark needs a scan at most this old that agrees with it."""
     nav: NavConfig = field(default_factory=NavConfig)
     marking: MarkingConfig = field(default_factory=MarkingConfig)
     grid: GridConfig = field(default_factory=GridConfig)
+    map_check: MapCheckConfig = field(default_factory=MapCheckConfig)
 
     def validate(self) -> None:
         if self.progress_timeout_s <= 0 or self.arrive_m <= 0:
@@ -147,9 +155,12 @@ class MissionConfig:
             )
         if not 0.0 <= self.battery_low_fraction < 1.0:
             raise ValueError("battery_low_fraction: must be within [0, 1)")
+        if self.scan_max_age_s <= 0:
+            raise ValueError("scan_max_age_s: must be positive")
         self.nav.validate()
         self.marking.validate()
         self.grid.validate()
+        self.map_check.validate()
 
 
 class Phase(StrEnum):
@@ -287,9 +298,13 @@ class MissionCore:
         config: MissionConfig,
         points: list[MissionPoint] | None = None,
         mission_id: str = "",
+        surfaces: MapSurfaces | None = None,
     ) -> None:
+        """``surfaces``: the map's walls and pillars the laser must agree with before a mark
+        (None: no such check, only the estimator's gate)."""
         config.validate()
         self.robot = robot
+        self.surfaces = surfaces
         self.config = config
         self.points: list[MissionPoint] = list(points or [])
         self.mission_id = mission_id
@@ -327,6 +342,11 @@ class MissionCore:
         self._last_cycle: tuple[int, Pose2] | None = None
         self._printing_until_ns = 0
         """A text is being printed until then: the robot keeps print speed."""
+        self._scan: LaserScan | None = None
+        self._map_fit: MapFit | None = None
+        """The latest scan's fit to the map (computed when a mark asks for it)."""
+        self.retries: dict[str, int] = {}
+        """Attempts given up, by the kind of reason (gate, map check, settling, the way)."""
 
     # -- the Core contract -----------------------------------------------------------------------
 
@@ -426,7 +446,7 @@ class MissionCore:
     # -- sensors ---------------------------------------------------------------------------------
 
     def _on_pose(self, pose: PoseEstimate) -> None:
-        self._estimate = pose
+        self._estimate, self._map_fit = pose, None  # the scan's fit depends on the estimate
         if pose.status != PoseStatus.POSE_STATUS_LOST:
             self.anchor.add_pose(pose)
             self.latch.clear(alerts.POSE_LOST)
@@ -435,6 +455,7 @@ class MissionCore:
         self.settle.add(pose.header.stamp_ns, gate, localised, self.anchor.map_T_odom)
 
     def _on_scan(self, scan: LaserScan) -> None:
+        self._scan, self._map_fit = scan, None
         pose = self.pose
         if pose is None:
             return
@@ -594,7 +615,7 @@ class MissionCore:
             return False
         ts = np.linspace(0.0, max(-along, 0.0), max(2, int(-along / 0.1)))
         pts = np.array(here) + ts[:, None] * _unit(run.yaw_rad)
-        return bool(np.all(self.grid.clearance_at(pts) > cfg.nav.robot_radius_m * 0.8))
+        return bool(np.all(self.grid.clear_of(pts, cfg.nav.robot_radius_m * 0.8)))
 
     def _settled(self) -> bool:
         now, back = self.anchor.odom_at(self.now_ns), self.anchor.odom_at(self.now_ns - self.settle.settle_ns)
@@ -602,10 +623,44 @@ class MissionCore:
         return self.settle.settled(self.now_ns, now, travelled)
 
     def _ready_to_mark(self, att: Attempt) -> bool:
-        """Settled estimate, the gate passes, the run-up is clear: the run-up may start at once."""
+        """Settled estimate, the gate passes, the laser agrees with the map, the run-up is clear:
+        the run-up may start at once."""
         if not self._settled():
             return False
-        return pose_gate(self._estimate, self.now_ns, self.config.marking).ok and self._run_up_clear(att.run)
+        if not pose_gate(self._estimate, self.now_ns, self.config.marking).ok:
+            return False
+        return self._map_agrees().ok and self._run_up_clear(att.run)
+
+    def _map_agrees(self) -> MapFit:
+        """Does the latest scan, put where the estimate says the laser was, lie on the map?"""
+        if self.surfaces is None:
+            return MapFit(0.0, 0.0, 0, True, "no map check")
+        scan, cfg = self._scan, self.config
+        if scan is None or self.now_ns - scan.header.stamp_ns > cfg.scan_max_age_s * NS:
+            return MapFit(math.inf, 0.0, 0, False, "no recent scan to check the pose against the map")
+        if self._map_fit is None:
+            self._map_fit = self._fit_scan(scan)
+        return self._map_fit
+
+    def _fit_scan(self, scan: LaserScan) -> MapFit:
+        assert self.surfaces is not None
+        t = self.anchor.map_T_odom
+        offsets_ns = np.asarray(scan.beam_time_offset_us, np.int64) * 1000
+        first, last = scan.header.stamp_ns, scan.header.stamp_ns + int(offsets_ns.max(initial=0))
+        a, b = self.anchor.odom_at(first), self.anchor.odom_at(last)
+        if t is None or a is None or b is None:
+            return MapFit(math.inf, 0.0, 0, False, "no pose to check against the map")
+        cfg = self.config
+        mount = Pose2(cfg.laser_x_m, cfg.laser_y_m, cfg.laser_yaw_rad)
+        la, lb = t.compose(a).compose(mount), t.compose(b).compose(mount)
+        u = offsets_ns / max(last - first, 1) if len(offsets_ns) == len(scan.ranges_m) else np.zeros(1)
+        dyaw = float(wrap_angle(lb.yaw_rad - la.yaw_rad))
+        laser = np.column_stack(
+            [la.x_m + u * (lb.x_m - la.x_m), la.y_m + u * (lb.y_m - la.y_m), la.yaw_rad + u * dyaw]
+        )
+        points = scan_points(scan, laser if len(laser) > 1 else laser[0], cfg.map_check.max_range_m)
+        robot = t.compose(a)
+        return fit_scan(self.surfaces, points, (la.x_m, la.y_m), (robot.x_m, robot.y_m), cfg.map_check)
 
     def _approach(self, att: Attempt, pose: Pose2) -> list[Output]:
         """Follow the run-up's line to its start: with a settled estimate the run-up begins moving
@@ -660,9 +715,12 @@ class MissionCore:
         """Stand aligned until the estimate has settled (bounded), then ask the gate once more."""
         att, cfg = self._attempt, self.config
         assert att is not None and att.settle_from_ns is not None
-        if not self._settled():
+        settled = self._settled()
+        fit = self._map_agrees() if settled else None
+        if not settled or (fit is not None and not fit.ok):
             if self.now_ns - att.settle_from_ns > cfg.settle_timeout_s * NS:
-                reason = f"pose not settled in {cfg.settle_timeout_s:.0f} s: {self.settle.reason}"
+                why = fit.reason if fit is not None else self.settle.reason
+                reason = f"pose not settled in {cfg.settle_timeout_s:.0f} s: {why}"
                 return [self._stop_cmd(), *self._retry(reason, pose=True)]
             if cfg.settle_still_s and self.now_ns - att.still_from_ns > cfg.settle_still_s * NS:
                 assert self.pose is not None
@@ -715,6 +773,9 @@ class MissionCore:
             gate = pose_gate(self._estimate, self.now_ns, mk)
             if not gate.ok:
                 return [self._stop_cmd(), *self._retry(gate.reason, pose=True)]
+            fit = self._map_agrees()
+            if not fit.ok:
+                return [self._stop_cmd(), *self._retry(fit.reason, pose=True)]
             ink = head + vel * mk.printer_delay_s
             att.marked_xy_m = (float(ink[0]), float(ink[1]))
             out.append(self._print(point.symbol, str(point.id), att.run.yaw_rad, 0.0))
@@ -799,6 +860,8 @@ class MissionCore:
         assert att is not None
         att.failures.append(reason)
         att.pose_failures += pose
+        kind = _retry_kind(reason)
+        self.retries[kind] = self.retries.get(kind, 0) + 1
         n = self.config.defer_points
         if att.number >= 2 and att.pose_failures == 2 and n > 0 and att.index not in self._deferred:
             return self._defer(att, n, reason)
@@ -825,7 +888,7 @@ class MissionCore:
     def _run_up_clear(self, run: RunUp) -> bool:
         ts = np.linspace(0.0, run.length_m + 0.4, 30)
         pts = np.array(run.start_m) + ts[:, None] * _unit(run.yaw_rad)
-        return bool(np.all(self.grid.clearance_at(pts) > self.config.nav.robot_radius_m * 0.8))
+        return bool(np.all(self.grid.clear_of(pts, self.config.nav.robot_radius_m * 0.8)))
 
     def _mark_done(self, radius_m: float) -> list[Output]:
         att = self._attempt
@@ -927,6 +990,16 @@ class MissionCore:
     def _alert_info(self, code: str, text: str) -> list[Output]:
         self.latch.clear(code)
         return self._alert(code, text, self.now_ns, Severity.SEVERITY_INFO)
+
+
+def _retry_kind(reason: str) -> str:
+    if "disagrees with the map" in reason or "against the map" in reason:
+        return "map check"
+    if "not settled" in reason:
+        return "not settled"
+    if "uncertainty" in reason or "pose" in reason or "localisation" in reason:
+        return "gate"
+    return "the way"
 
 
 def _unit(yaw_rad: float) -> np.ndarray:

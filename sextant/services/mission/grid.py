@@ -123,9 +123,11 @@ class OccupancyGrid:
         if not len(xy_m):
             return
         row, col, inside = self.cells(xy_m)
-        flat = np.unique(row[inside] * self.n + col[inside])
+        # Each cell once, however many samples fell into it (a mask: much cheaper than np.unique).
+        touched = np.zeros(self.n * self.n, bool)
+        touched[row[inside] * self.n + col[inside]] = True
         view = self.logodds.reshape(-1)
-        view[flat] = np.clip(view[flat] + delta, self.config.min_logodds, self.config.max_logodds)
+        view[touched] = np.clip(view[touched] + delta, self.config.min_logodds, self.config.max_logodds)
         self._clearance = None
 
     # -- queries ---------------------------------------------------------------------------------
@@ -149,6 +151,27 @@ class OccupancyGrid:
         row, col, inside = self.cells(np.atleast_2d(xy_m))
         out = np.zeros(len(row))
         out[inside] = self.clearance_m()[row[inside], col[inside]]
+        return out
+
+    def clear_of(self, xy_m: np.ndarray, radius_m: float) -> np.ndarray:
+        """Per map point (N x 2), ``clearance_at(xy_m) > radius_m``, without the whole window's distance
+        transform: only the occupied cells within ``radius_m`` of each point are looked at."""
+        row, col, inside = self.cells(np.atleast_2d(xy_m))
+        out = np.zeros(len(row), bool)
+        occupied = self.occupied
+        if not occupied.any():
+            out[inside] = self.config.size_m > radius_m
+            return out
+        k = math.ceil(radius_m / self.config.cell_m)
+        di, dj = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1), indexing="ij")
+        ring = np.hypot(di, dj).ravel() * self.config.cell_m <= radius_m
+        di, dj = di.ravel()[ring], dj.ravel()[ring]
+        rr = row[inside, None] + di[None, :]
+        cc = col[inside, None] + dj[None, :]
+        within = (rr >= 0) & (rr < self.n) & (cc >= 0) & (cc < self.n)
+        hits = np.zeros(rr.shape, bool)
+        hits[within] = occupied[rr[within], cc[within]]
+        out[inside] = ~hits.any(axis=1)
         return out
 
     def obstacles_near(self, x_m: float, y_m: float, radius_m: float) -> np.ndarray:

@@ -2,7 +2,8 @@
 
 The shell loads a job (``<jobs_dir>/<job>.xml``, or its report ``<job>.report.xml`` when one exists,
 which resumes it), and rewrites the report atomically after every point. A command on
-``sx/<robot>/mission_cmd`` naming another job loads that job first.
+``sx/<robot>/mission_cmd`` naming another job loads that job first. With ``map_path`` set, the map
+is read once and every mark's scan is checked against it (:mod:`~sextant.services.mission.mapcheck`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
 from sextant.services.bus.shell import ServiceContext
 from sextant.services.mission.core import MissionConfig, MissionCore
+from sextant.services.mission.mapcheck import MapSurfaces
 from sextant.services.mission.plan import plan, route_length_m
+from sextant.world.map import read_dxf
 from sextant.world.mission import MissionError, load_mission, write_mission
 
 log = logging.getLogger(__name__)
@@ -35,7 +38,11 @@ class MissionShell:
     def __init__(self, ctx: ServiceContext, config: MissionConfig) -> None:
         self.ctx = ctx
         self.config = config
-        self.core = MissionCore(ctx.robot, config)
+        surfaces = None
+        if config.map_path:
+            surfaces = MapSurfaces(read_dxf(config.map_path), config.map_check.sample_m)
+            log.info("map check: the laser is checked against %s before each mark", config.map_path)
+        self.core = MissionCore(ctx.robot, config, surfaces=surfaces)
         self.lock = threading.Lock()
         self._written = 0
         self.job = ""
