@@ -81,6 +81,8 @@ class PointResult:
     est: tuple[float, float, float] = (math.nan,) * 3
     truth: tuple[float, float, float] = (math.nan,) * 3
     status: int = 0
+    cov_xy: tuple[float, float, float, float] = (math.nan,) * 4
+    """The published position covariance (map frame, m^2, row-major) when the point was recorded."""
 
     @property
     def error_xy_m(self) -> np.ndarray:
@@ -217,6 +219,9 @@ def _record(point: MissionPoint, pose: PoseEstimate, truth: dict[int, Any]) -> P
     res = PointResult(
         point.id, True, "", (pose.x_m, pose.y_m, pose.yaw_rad), (t.x_m, t.y_m, t.yaw_rad), pose.status
     )
+    if len(pose.covariance) == 9:
+        c = pose.covariance
+        res.cov_xy = (c[0], c[1], c[3], c[4])
     if pose.status == PoseStatus.POSE_STATUS_LOST:
         res.reached, res.reason = False, "lost"
     return res
@@ -251,6 +256,7 @@ def metrics(runs: list[RunResult], coord_ids: dict[int, set[int]]) -> dict[str, 
         "y_mean_mm": float(err[:, 1].mean()) if mag.size else math.nan,
         "y_std_mm": float(err[:, 1].std()) if mag.size else math.nan,
         "heading_std_deg": float(np.std(yaw)) if mag.size else math.nan,
+        **consistency(ok),
         "localised_fraction": float(np.mean(np.array(statuses) == PoseStatus.POSE_STATUS_LOCALISED))
         if statuses
         else 0.0,
@@ -260,6 +266,32 @@ def metrics(runs: list[RunResult], coord_ids: dict[int, set[int]]) -> dict[str, 
         },
         "per_seed": per_seed,
         "_errors_mm": err.tolist(),
+    }
+
+
+CHI2_2D_95 = 5.991  # P(chi-square, 2 dof < 5.991) = 0.95
+
+
+def consistency(points: list[PointResult]) -> dict[str, float]:
+    """Is the published covariance honest? NEES of the position error at the marks.
+
+    For an honest covariance the NEES e^T P^-1 e of the 2-D position error has mean 2 and 95 % of
+    the points fall inside the 95 % ellipse; above: overconfident (the gate lets bad marks through),
+    below: too cautious.
+    """
+    nees = []
+    for p in points:
+        P = np.array(p.cov_xy, float).reshape(2, 2)
+        e = p.error_xy_m
+        if np.all(np.isfinite(P)) and np.all(np.isfinite(e)) and np.linalg.det(P) > 0:
+            nees.append(float(e @ np.linalg.solve(P, e)))
+    a = np.array(nees)
+    if not a.size:
+        return {"nees_mean": math.nan, "nees_median": math.nan, "inside_95_fraction": math.nan}
+    return {
+        "nees_mean": float(a.mean()),
+        "nees_median": float(np.median(a)),
+        "inside_95_fraction": float(np.mean(a < CHI2_2D_95)),
     }
 
 
@@ -273,6 +305,7 @@ def _seed_stats(run: RunResult, coords: set[int]) -> dict[str, Any]:
         "mean_error_mm": float(mag.mean()) if mag.size else math.nan,
         "p95_error_mm": float(np.percentile(mag, 95)) if mag.size else math.nan,
         "max_error_mm": float(mag.max()) if mag.size else math.nan,
+        "inside_95_fraction": consistency(ok)["inside_95_fraction"],
         "sim_s": run.sim_s,
         "wall_s": run.wall_s,
     }
@@ -331,6 +364,8 @@ def run(args: argparse.Namespace) -> int:
         "max_error_mm",
         "heading_std_deg",
         "localised_fraction",
+        "nees_mean",
+        "inside_95_fraction",
     ):
         out[key] = main[key]
     out["conditions"] = _conditions(seeds, args, time.perf_counter() - wall0)
@@ -395,6 +430,8 @@ def _print_table(out: dict[str, Any]) -> None:
         "max_error_mm",
         "heading_std_deg",
         "localised_fraction",
+        "nees_mean",
+        "inside_95_fraction",
     )
     print(f"{'variant':16s}" + "".join(f"{k:>20s}" for k in keys))
     for name, m in out["variants"].items():

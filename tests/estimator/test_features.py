@@ -175,3 +175,24 @@ def test_a_far_pillar_gives_its_range_to_a_centimetre_and_its_bearing():
     assert float(np.mean(stated_across)) > 3 * float(np.mean(stated))
     (bearing,) = measure(extractor([p], far_pillar_ranges=False), [p], Pose2(0.0, 0.0, 0.0))
     assert isinstance(bearing, BearingMeasurement)
+
+
+def test_a_far_pillars_range_is_unbiased_where_the_beams_first_return_comes_from(rays: int = 5):
+    # Noise-free scans of far pillars of every shape, the beam grid falling on each silhouette at
+    # every phase (a beam spacing at 38 m is 0.33 m): the range model must put each beam's return
+    # where the footprint's rays hit, not at the nearest point of the whole cone (that reads ~6 mm
+    # long on average, which puts the robot behind the truth along its way).
+    radial = []
+    for shape in ("rounded", "flats", "recessed"):
+        for q in range(4):
+            p = pillar(38.0, 9.0, shape, q * math.pi / 4)
+            for j in range(10):
+                pose = Pose2(0.0, 0.034 * j, 0.0)
+                for m in measure(extractor([p], footprint_rays=rays), [p], pose, **EXACT):
+                    if getattr(m, "kind", "") == "pillar_rb":
+                        e, _ = m.error(vec(pose))
+                        u = (m.z - m.mount_m) / float(np.linalg.norm(m.z - m.mount_m))
+                        radial.append(float(e @ u))
+    assert len(radial) > 100
+    assert abs(float(np.mean(radial))) < 0.003  # 1.8 mm (chords of the arcs); the whole cone: 6.1
+    assert float(np.sqrt(np.mean(np.square(radial)))) < 0.006  # 4.3 mm; the whole cone: 7.9

@@ -17,7 +17,9 @@ The graph, one pose per scan, is built in named steps as in gtsam's examples:
    then the newest pose and its marginal covariance.
 
 Between scans the pose is published at odometry rate: the latest optimised pose composed with the
-odometry since. Status: localised, uncertain (position sigma over ``uncertain_sigma_m``), or lost
+odometry since, its covariance the smoother's marginal plus the map's share (``MapErrorFloor``: the
+CAD errors of the entities in view, which repeated views do not average away).
+Status: localised, uncertain (position sigma over ``uncertain_sigma_m``), or lost
 (no accepted feature for ``lost_after_s``, or sigma over ``lost_sigma_m``).
 """
 
@@ -42,6 +44,7 @@ from sextant.services.estimator.features import (
     FeatureConfig,
     FeatureExtractor,
     Measurement,
+    PointMeasurement,
 )
 from sextant.services.estimator.globalinit import GlobalRequest, GlobalSearch, failed_result, wants_global
 from sextant.services.estimator.laser import Mount, OdomTrack, relative_poses, scan_beams
@@ -118,6 +121,19 @@ class EstimatorConfig:
     ranges to a centimetre or two. Dev seeds 7, 8 (quick eval): mean 13.2 -> 9.0 and 16.6 -> 10.1 mm,
     p95 23.4 -> 17.2 and 35.7 -> 31.0 mm. Off: bearings only, as the seed (§4.2.2) did."""
 
+    far_ranges_bias: bool = True
+    """Far-pillar ranges inform the range-bias variable (True) or only use its estimate (False).
+
+    A far pillar's range carries its CAD error (1-2 cm) on every scan from much the same angle, and
+    along a row the few pillars in view pull the bias's angle terms (dev seed 8, first row: the sin
+    term at -10 mm against the device's +12 mm, y off by 10 mm). False fixes seed 8 (quick eval mean
+    7.4 -> 6.3 mm) but loses seed 9 (12.3 -> 14.8); dev seeds 7, 8, 9: 9.2 -> 10.1 mm. Kept on."""
+    map_error_floor: bool = True
+    """Publish the pose's covariance with the map's share in it (``MapErrorFloor``): the CAD error of
+    the entities in view is the same on every scan, so their repeated views do not shrink it."""
+    map_memory_s: float = 10.0
+    """Entities seen within this long fix the pose together (``MapErrorFloor``), each once."""
+
     @property
     def odometry(self) -> fx.DiffDriveOdometryNoise:
         return fx.DiffDriveOdometryNoise(
@@ -145,6 +161,8 @@ class EstimatorConfig:
             raise ValueError("lost_after_s: must be positive")
         if self.decorrelation_m < 0 or self.decorrelation_rad <= 0:
             raise ValueError("decorrelation_m must be >= 0 and decorrelation_rad positive")
+        if not self.map_memory_s > 0:
+            raise ValueError(f"map_memory_s: must be positive, got {self.map_memory_s}")
         if not 0 < self.min_view_weight <= 1:
             raise ValueError(f"min_view_weight: must be in (0, 1], got {self.min_view_weight}")
 
@@ -281,6 +299,8 @@ class EstimatorCore:
         self._views = ViewWeights(
             self.config.decorrelation_m, self.config.decorrelation_rad, self.config.min_view_weight
         )
+        self._map_cov = np.zeros((3, 3))  # the map's share of the pose covariance (body frame)
+        self._floor = MapErrorFloor(self.config.map_memory_s)
         self._seq = 0
         self._stamp_ns = 0
         self.reports: list[ScanReport] = []
@@ -331,6 +351,8 @@ class EstimatorCore:
         self._init.covariance.extend(cov.ravel().tolist())
         self._graph = None
         self._last = None
+        self._map_cov = np.zeros((3, 3))
+        self._floor = MapErrorFloor(self.config.map_memory_s)
         self._last_feature_ns = int(msg.header.stamp_ns)
 
     @property
@@ -443,13 +465,23 @@ class EstimatorCore:
             if self.config.robust and not _passes(m, pred, pred_cov, graph.bias, shift):
                 report.rejected += 1
                 continue
+            self._floor.add(m, pred, t)
             m = self._views.weigh(m, laser)
             shift_key = graph.shift_key(m.feature, t) if shifts else None
-            factors.add(m.factor(X(graph.key), graph.bias_key, shift_key))
+            bias_key = graph.bias_key
+            if (
+                bias_key is not None
+                and not self.config.far_ranges_bias
+                and getattr(m, "kind", "") == "pillar_rb"
+            ):
+                m, bias_key = _bias_corrected(m, graph.bias), None
+            factors.add(m.factor(X(graph.key), bias_key, shift_key))
             report.measurements += 1
             kind = type(m).__name__.replace("Measurement", "").lower()
             kind = getattr(m, "kind", kind)
             report.kinds[kind] = report.kinds.get(kind, 0) + 1
+        if self.config.map_error_floor:
+            self._map_cov = self._floor.cov(t, pred[2])
         return report
 
     def _optimise(
@@ -469,6 +501,7 @@ class EstimatorCore:
         odom_now = self.odom.at(np.array([stamp_ns]))[0]
         delta = relative_poses(odom_scan, odom_now[None])[0]
         out = _compose(pose, delta)
+        cov = cov + self._map_cov
         cov_now = _propagate(cov, pose, delta) + _to_world(self.config.odometry_cov(delta), pose[2])
         self._seq += 1
         return PoseEstimate(
@@ -517,13 +550,69 @@ class ViewWeights:
 
     def weigh(self, m: Measurement, laser: np.ndarray) -> Measurement:
         """``m`` with its covariance divided by its weight."""
-        entity = ("map", m.feature) if m.feature >= 0 else (type(m).__name__, getattr(m, "ident", -1))
-        w = self.weight(entity, laser)
+        w = self.weight(_entity(m), laser)
         if w >= 1.0:
             return m
         if isinstance(m, BearingMeasurement):
             return dataclasses.replace(m, sigma_rad=m.sigma_rad / math.sqrt(w))
         return dataclasses.replace(m, cov=m.cov / w)
+
+
+class MapErrorFloor:
+    """The map's share of the pose's error: what the CAD errors of the entities in view put into it.
+
+    The smoother counts each scan's measurements as new evidence (``ViewWeights`` slows that down
+    but does not stop it), so after many views of the same pillars its covariance falls below their
+    CAD error, which is the same on every scan: the published covariance would be overconfident and
+    the marking gate would never refuse. A pose fixed from the entities seen within ``memory_s``,
+    each once (its latest view: information W = H^T C^-1 H, A = sum W), moves by
+    A^-1 sum H^T C^-1 ds for their CAD shifts ds of covariance R_map each: covariance
+    A^-1 (sum H^T C^-1 R_map C^-1 H) A^-1, added to the smoother's. Views are kept in map axes; a
+    weak ridge stands for the odometry in directions no measurement sees (no map error there).
+    """
+
+    RIDGE = np.diag([1.0, 1.0, 100.0])  # (1 m)^-2, (1 m)^-2, (0.1 rad)^-2
+
+    def __init__(self, memory_s: float) -> None:
+        self.memory_s = memory_s
+        self._views: dict[tuple[str, int], tuple[float, np.ndarray, np.ndarray]] = {}
+
+    def add(self, m: Measurement, pose: np.ndarray, t: float) -> None:
+        """One accepted measurement (its single-scan covariance, before view weighting) at time ``t``."""
+        _, H = m.error(pose)
+        T = _rotation3(pose[2])
+        W = T @ H.T @ np.linalg.inv(m.cov)  # map axes
+        self._views[_entity(m)] = (t, W @ H @ T.T, W @ m.map_cov(pose) @ W.T)
+
+    def cov(self, t: float, yaw_rad: float) -> np.ndarray:
+        """The map's share of the covariance at time ``t``, in the body frame of heading ``yaw_rad``."""
+        self._views = {k: v for k, v in self._views.items() if t - v[0] <= self.memory_s}
+        A, B = self.RIDGE.copy(), np.zeros((3, 3))
+        for _, info, share in self._views.values():
+            A += info
+            B += share
+        A_inv = np.linalg.inv(A)
+        T = _rotation3(yaw_rad)
+        out = T.T @ A_inv @ B @ A_inv @ T
+        return 0.5 * (out + out.T)
+
+
+def _entity(m: Measurement) -> tuple[str, int]:
+    """The map entity a measurement sees (its kind and number where it has no map feature)."""
+    return ("map", m.feature) if m.feature >= 0 else (type(m).__name__, getattr(m, "ident", -1))
+
+
+def _rotation3(yaw_rad: float) -> np.ndarray:
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _bias_corrected(m: PointMeasurement, bias: np.ndarray) -> PointMeasurement:
+    """A point measurement with the range bias's current estimate taken off (a factor without ``c``)."""
+    v = m.z - m.mount_m
+    u = v / max(float(np.hypot(*v)), 1e-9)
+    b = float(fx.range_bias_basis(math.atan2(u[1], u[0])) @ bias)
+    return dataclasses.replace(m, z=m.z - b * u)
 
 
 def _passes(

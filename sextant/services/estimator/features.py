@@ -9,7 +9,9 @@ Association starts from the predicted pose and a gate that grows with its uncert
 - Pillars (§4.2.2): the parts facing the laser are selected, the points associated by ICP, moved by
   the beam-width model onto the part they hit, and ICP runs again. With at least 5 points the pillar's
   position relative to the robot is measured, its information the sum of n n^T over matched points
-  (precise across the faces seen, loose along them); with fewer, only the mean bearing.
+  (precise across the faces seen, loose along them); with fewer, the mean bearing and
+  (``far_pillar_ranges``) the range: each beam's expected first return (the nearest hit of the rays
+  sampling its footprint), averaged over where across the line of sight the outline may sit.
   ICP is trimmed and robust: material leaned against a pillar (the paper tube of Figure 15) stands in
   front of the surface and is dropped by the residual gate instead of dragging the fit.
 - Sticks (§4.2.3): a thin isolated return where a grid point of the map comes into view; a grid point
@@ -66,6 +68,8 @@ class FeatureConfig:
     bearing_edge_check: bool = False  # no bearing from a silhouette with a hidden edge (experimental)
     far_pillar_ranges: bool = True  # fewer than min_icp_points: range and bearing, not bearing alone
     min_range_points: int = 2
+    footprint_rays: int = 5  # rays across a beam's width that sample where its first return comes from
+    refine_across: bool = True  # a far pillar's ranges also say where across the line of sight it is
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,11 @@ class WallMeasurement:
         e, H, _, _ = fx.wall_error(pose, self.normal_rad, self.offset_m, self.z, bias, shift)
         return e, H
 
+    def map_cov(self, pose: np.ndarray) -> np.ndarray:
+        """The part of the covariance that is the map line's CAD error (the same on every scan)."""
+        *_, Hs = fx.wall_error(pose, self.normal_rad, self.offset_m, self.z)
+        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
+
 
 @dataclass(frozen=True)
 class PointMeasurement:
@@ -109,6 +118,11 @@ class PointMeasurement:
     def error(self, pose: np.ndarray, bias: np.ndarray = fx.NO_BIAS, shift: np.ndarray = fx.NO_SHIFT):
         e, H, _, _ = fx.point_error(pose, self.point_m, self.z, bias, self.mount_m, shift)
         return e, H
+
+    def map_cov(self, pose: np.ndarray) -> np.ndarray:
+        """The part of the covariance that is the point's CAD error (the same on every scan)."""
+        *_, Hs = fx.point_error(pose, self.point_m, self.z, mount_m=self.mount_m)
+        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
 
 
 @dataclass(frozen=True)
@@ -135,6 +149,11 @@ class BearingMeasurement:
     def error(self, pose: np.ndarray, bias: np.ndarray = fx.NO_BIAS, shift: np.ndarray = fx.NO_SHIFT):
         e, H, _ = fx.bearing_error(pose, self.point_m, self.mount_m, self.z_rad, shift)
         return e, H
+
+    def map_cov(self, pose: np.ndarray) -> np.ndarray:
+        """The part of the covariance that is the pillar's CAD error (the same on every scan)."""
+        *_, Hs = fx.bearing_error(pose, self.point_m, self.mount_m, self.z_rad)
+        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
 
 
 Measurement = WallMeasurement | PointMeasurement | BearingMeasurement
@@ -369,11 +388,11 @@ class FeatureExtractor:
 
         Too few points for ICP to fix the pillar across the line of sight, but each of them reads the
         range to the face it hit to a centimetre. With the outline (visible samples ``q``) placed
-        across the line of sight where the bearing says, each beam's predicted range is that of the
-        nearest sample inside its cone (rough faces of known reflectivity; near its axis otherwise);
-        the trimmed mean of measured minus predicted moves the pillar along the line of sight. A
-        pillar ahead or behind then fixes the robot along its way, which a bearing alone does only to
-        a beam's footprint.
+        across the line of sight where the bearing says, each beam's predicted range is that of its
+        first return (``_footprint_ranges``: the nearest hit of the rays sampling its footprint on a
+        rough face of known reflectivity, its axis otherwise); the trimmed mean of measured minus
+        predicted moves the pillar along the line of sight. A pillar ahead or behind then fixes the
+        robot along its way, which a bearing alone does only to a beam's footprint.
         """
         cfg, pillar = self.config, self.model.pillars[k]
         if not q.shape[0]:
@@ -384,21 +403,15 @@ class FeatureExtractor:
         t = np.array([-u[1], u[0]])
         across = r * float(_wrap(bearing.z_rad - math.atan2(u[1], u[0])))
         across_sigma = r * bearing.sigma_rad
-        # A rough face of known reflectivity answers from the nearest part of the beam's cone; any
-        # other from near the beam's axis (seed §4.1).
-        half = beams.half_width_rad if (cfg.beam_width_model and pillar.compensable) else 0.0
-        half = max(half, 0.5 * SAMPLE_STEP_M / r)
+        # A rough face of known reflectivity answers from the nearest part of the beam's footprint;
+        # any other from near the beam's axis (seed §4.1).
+        rough = cfg.beam_width_model and pillar.compensable
+        rays = _footprint_offsets(beams.half_width_rad if rough else 0.0, cfg.footprint_rays)
         o, a = beams.origin_m[near], beams.angle_rad[near]
-        step = float(np.clip(0.5 * across_sigma, 0.01, 0.1))
-        predicted = _cone_ranges(q + across * t, o, a, half)
-        ahead = _cone_ranges(q + (across + step) * t, o, a, half)
-        behind = _cone_ranges(q + (across - step) * t, o, a, half)
-        # A beam near the silhouette's edge reads a range that the bearing's error moves a lot (or
-        # that would miss the pillar: no range from it).
-        ok = np.isfinite(predicted) & np.isfinite(ahead) & np.isfinite(behind)
-        with np.errstate(invalid="ignore"):  # inf - inf where the beam misses: not used
-            slope = np.where(ok, ahead - behind, 0.0) / (2 * step)
-        var = POINT_SIGMA_M**2 + (slope * across_sigma) ** 2
+        predicted, model_var, ok = _expected_ranges(
+            q, t, across, across_sigma, o, a, rays, beams.range_m[near], cfg.refine_across
+        )
+        var = POINT_SIGMA_M**2 + model_var
         residual = beams.range_m[near] - predicted
         if ok.sum() < cfg.min_range_points:
             return None
@@ -660,14 +673,80 @@ def icp_translation(
     return IcpResult(d, np.einsum("ij,ik->jk", nm[inl], nm[inl]), inl, match)
 
 
-def _cone_ranges(
-    samples: np.ndarray, origin_m: np.ndarray, angle_rad: np.ndarray, half_rad: float
+def _footprint_offsets(half_width_rad: float, rays: int) -> np.ndarray:
+    """Directions (from the beam's axis) of the rays that sample a beam's footprint."""
+    if half_width_rad <= 0.0 or rays < 2:
+        return np.zeros(1)
+    return np.linspace(-half_width_rad, half_width_rad, rays)
+
+
+def _footprint_ranges(
+    samples: np.ndarray, origin_m: np.ndarray, angle_rad: np.ndarray, offsets_rad: np.ndarray
 ) -> np.ndarray:
-    """Per beam (origin, direction), the range of the nearest outline sample inside its cone (or inf)."""
-    rel = samples[None, :, :] - origin_m[:, None, :]
-    d = np.hypot(rel[..., 0], rel[..., 1])
-    inside = np.abs(_wrap(np.arctan2(rel[..., 1], rel[..., 0]) - angle_rad[:, None])) <= half_rad
-    return np.where(inside, d, np.inf).min(axis=1)
+    """Per beam (origin, direction), the range of its first return from an outline (inf: a miss).
+
+    The footprint is sampled by rays at ``offsets_rad`` from the axis; each ray hits the outline
+    sample nearest to the laser within half a sample spacing of it, and the beam reads the nearest
+    of those hits. Not the nearest point of the whole cone: a sliver of a corner grazed by the cone's
+    edge returns too little light to trigger the echo, so that model reads ranges short (5-18 mm
+    at 33-50 m, silhouettes of 2-4 beams).
+    """
+    rx = samples[..., None, :, 0] - origin_m[:, 0, None]  # (..., beams, samples)
+    ry = samples[..., None, :, 1] - origin_m[:, 1, None]
+    c, s = np.cos(angle_rad)[:, None], np.sin(angle_rad)[:, None]
+    d = np.hypot(rx, ry)
+    off = np.arctan2(c * ry - s * rx, c * rx + s * ry)  # from the beam's axis
+    tol = 0.6 * SAMPLE_STEP_M / np.maximum(d, 1e-9)
+    # The rays are evenly spaced and far wider apart than a sample: each sample is hit by its
+    # nearest ray or by none, and the beam reads the nearest sample hit by any.
+    if offsets_rad.size > 1:
+        spacing = float(offsets_rad[1] - offsets_rad[0])
+        ray = np.clip(np.rint((off - offsets_rad[0]) / spacing), 0, offsets_rad.size - 1).astype(int)
+        off = off - offsets_rad[ray]
+    else:
+        off = off - offsets_rad[0]
+    return np.where(np.abs(off) <= tol, d, np.inf).min(axis=-1)
+
+
+def _expected_ranges(
+    q: np.ndarray,
+    t: np.ndarray,
+    across_m: float,
+    sigma_m: float,
+    origin_m: np.ndarray,
+    angle_rad: np.ndarray,
+    offsets_rad: np.ndarray,
+    range_m: np.ndarray,
+    use_ranges: bool = True,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Each beam's expected first-return range from a far pillar, its variance, and whether it is usable.
+
+    The mean bearing of 2-4 beams places the outline across the line of sight only to a fraction of
+    a footprint (``sigma_m``), and where it sits moves the ranges of faces seen obliquely; near a
+    corner the range is the nearer of two faces, so a range taken at the most likely placement alone
+    reads short on average (the pillar then seems to stand behind the truth). The ranges are
+    therefore averaged over the placements, weighted by the bearing's prior and (``use_ranges``) by
+    how well each placement explains the shape of the ranges (their spread about a common offset,
+    whatever the distance; a beam that would miss the outline counts as a 3-sigma residual). A beam
+    that misses the outline in some likely placements is at the silhouette's edge: not usable.
+    """
+    cand = across_m + sigma_m * np.linspace(-2.5, 2.5, 21)
+    pred = _footprint_ranges(q[None] + cand[:, None, None] * t, origin_m, angle_rad, offsets_rad)
+    hit = np.isfinite(pred)
+    cost = ((cand - across_m) / sigma_m) ** 2
+    if use_ranges:
+        res = np.where(hit, range_m[None] - pred, 0.0)
+        n = np.maximum(hit.sum(axis=1), 1)
+        centred = np.where(hit, res - (res.sum(axis=1) / n)[:, None], 0.0)
+        cost = cost + (centred**2).sum(axis=1) / POINT_SIGMA_M**2 + 9.0 * (~hit).sum(axis=1)
+    w = np.exp(-0.5 * (cost - cost.min()))
+    w = w / w.sum()
+    p_hit = w @ hit
+    ok = p_hit > 0.95
+    safe = np.where(hit, pred, 0.0)
+    mean = (w @ safe) / np.maximum(p_hit, 1e-12)
+    var = (w @ np.where(hit, (safe - mean) ** 2, 0.0)) / np.maximum(p_hit, 1e-12)
+    return np.where(ok, mean, np.inf), var, ok
 
 
 def _rot(yaw: float) -> np.ndarray:
