@@ -37,8 +37,10 @@ class MarkingConfig:
     settle_m: float = 0.6
     """Straight run at print speed before the first print (stabilise the course and the speed)."""
     text_gap_m: float = 0.12
-    gate_within_m: float = 0.02
-    """Mark only when the print head is within this of the estimate with 95 % confidence."""
+    gate_within_m: float = 0.03
+    """Mark only when the print head is within this of the estimate with 95 % confidence: the 3 cm
+    the fair's organiser specified for an automatically marked point (seed 000 §2). Below about twice
+    the estimator's honest sigma the gate refuses good poses (20 mm refused most of the hall's start)."""
     pose_max_age_s: float = 0.5
 
     def validate(self) -> None:
@@ -101,7 +103,7 @@ def pose_gate(pose: PoseEstimate | None, now_ns: int, cfg: MarkingConfig) -> Gat
     radius = K95 * math.sqrt(max(float(np.linalg.eigvalsh(pos).max()), 0.0))
     if not math.isfinite(radius) or radius > cfg.gate_within_m:
         return GateDecision(
-            False, f"pose uncertainty {radius * 1e3:.0f} mm > {cfg.gate_within_m * 1e3:.0f} mm", radius
+            False, f"pose uncertainty {radius * 1e3:.1f} mm > {cfg.gate_within_m * 1e3:.0f} mm", radius
         )
     return GateDecision(True, "ok", radius)
 
