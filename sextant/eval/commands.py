@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import functools
 import importlib
+import os
+import sys
+from collections.abc import Callable
+from pathlib import Path
 
 EVALS: dict[str, str] = {
     "docking": "sextant.services.docking.evaluation",
@@ -24,4 +29,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         module = importlib.import_module(module_name)
         p = sub.add_parser(name, help=module.HELP)
         module.add_arguments(p)
-        p.set_defaults(func=module.run)
+        p.set_defaults(func=functools.partial(_checked_output, module.run))
+
+
+def _checked_output(run: Callable[[argparse.Namespace], int], args: argparse.Namespace) -> int:
+    """Make sure ``--json``'s folder exists and is writable before an evaluation that may take hours."""
+    out = getattr(args, "json", None)
+    if out is not None:
+        folder = Path(out).parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"sextant eval: --json {out}: cannot make its folder: {exc}", file=sys.stderr)
+            return 2
+        if Path(out).is_dir() or not os.access(folder, os.W_OK):
+            print(f"sextant eval: --json {out}: not a writable file path", file=sys.stderr)
+            return 2
+    return run(args)

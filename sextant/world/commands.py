@@ -1,17 +1,19 @@
 """``sextant map check FILE.dxf``: what a DXF map holds for Sextant, and what in it is unusable.
 
 Exit code 0 when every entity on a Sextant layer can be used, 1 when some cannot (each listed with
-handle and layer), 2 when the file cannot be read at all.
+handle and layer) or when no Sextant layer holds anything (wrong layer names), 2 when the file cannot
+be read at all.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 from typing import Any
 
 from sextant.errors import CommandError
-from sextant.world.map import LayerConfig, MapReadError, WorldMap, read_dxf
+from sextant.world.map import UNIT_ALIASES, LayerConfig, MapReadError, WorldMap, read_dxf
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -21,7 +23,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     check.add_argument("file", help="DXF file")
     check.add_argument("--layers", default="", help="layer names, e.g. WALLS=MyWalls,PILLARS=Columns")
     check.add_argument("--layers-file", help="TOML file with a [layers] table")
-    check.add_argument("--units", default="mm", help="unit of a file without $INSUNITS (default mm)")
+    check.add_argument(
+        "--units",
+        default="mm",
+        type=str.lower,
+        choices=list(UNIT_ALIASES),
+        help="unit of a file without $INSUNITS (default mm)",
+    )
     check.add_argument("--json", action="store_true", help="print the summary as JSON")
     check.set_defaults(func=run_check)
 
@@ -38,7 +46,25 @@ def run_check(args: argparse.Namespace) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(format_summary(summary))
+    empty = [
+        f"{role.upper()}={getattr(layers, role)}"
+        for role, kind in COUNT_OF_ROLE.items()
+        if getattr(layers, role) != getattr(LayerConfig(), role) and not summary["counts"][kind]
+    ]
+    if empty:
+        found = ", ".join(summary["ignored_layers"]) or "none"
+        msg = f"nothing on the layers you named: {', '.join(empty)} (the file's unused layers: {found})"
+        print(msg, file=sys.stderr)
+        return 1
     return 1 if world.report.errors else 0
+
+
+COUNT_OF_ROLE = {
+    "walls": "wall", "pillars": "pillar", "grid": "grid", "doors": "door", "glass": "glass",
+    "obstacles": "obstacle", "sliding": "sliding", "sticks": "stick", "buildings": "building",
+    "ground": "ground", "tracks": "tracks",
+}  # fmt: skip
+"""LayerConfig field -> its key in ``WorldMap.counts()``."""
 
 
 def summarise(world: WorldMap) -> dict[str, Any]:

@@ -64,6 +64,12 @@ def test_every_command_says_what_it_does(path: tuple[str, ...]) -> None:
         (["record", "sx/r1/**", "-o", "x.mcap", "--duration", "-1"], "--duration -1.0: must be positive"),
         (["sim", "make-hall", "-o", "a-file", "--seed", "1"], "-o a-file: is a file"),
         (["replay", "a-file", "--remap", "sx/r1=sx//r2"], "--remap 'sx/r1=sx//r2': 'sx//r2' is not a Zenoh"),
+        (["eval", "gas", "--runs", "1", "--json", "a-file/x.json"], "--json a-file/x.json: cannot make"),
+        (["eval", "localization", "--seeds", "1", "--json", "."], "--json .: not a writable file path"),
+        (
+            ["markers", "detect", "a-file", "--calib", "a-file", "--size-m", "0.1"],
+            "a-file: not a camera calibration",
+        ),
     ],
 )
 def test_wrong_input_is_named_without_a_traceback(args: list[str], message: str, tmp_path: Path) -> None:

@@ -161,7 +161,7 @@ def test_an_estimate_that_never_settles_fails_the_point_after_both_directions():
     )
     core = MissionCore(R, config, _points(), "job")
     feed = Feed(core, *RUNUP_START)
-    feed.variance = 0.02**2  # 49 mm at 95 %: over the 20 mm gate
+    feed.variance = 0.02**2  # 49 mm at 95 %: over the 30 mm gate
     core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
     feed.cycle(int(4.5 * 20))
     assert core._attempt is not None and core._attempt.number == 2  # now from the opposite side

@@ -134,6 +134,8 @@ def test_the_operators_command_writes_a_private_file_of_hashes(tmp_path: Path):
     assert list(acc.read_accounts(path)) == ["alice"]
     missing = _operators("--file", str(path), "remove", "bob")
     assert missing.returncode == 2 and "no account 'bob'" in missing.stderr
+    nowhere = _operators("--file", str(tmp_path / "nowhere"), "list")
+    assert nowhere.returncode == 2 and "no accounts file" in nowhere.stderr and not nowhere.stdout
 
 
 def test_the_operators_command_refuses_a_repository_and_a_short_password(tmp_path: Path):

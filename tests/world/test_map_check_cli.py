@@ -45,6 +45,18 @@ def test_json_output_and_layer_names_from_the_command_line(tmp_path: Path) -> No
     assert summary["bounds_m"]["x_max"] == 75.3 and summary["errors"] == []
 
 
+def test_layer_names_that_hold_nothing_or_an_unknown_unit_are_refused(tmp_path: Path) -> None:
+    path = save(every_kind(1), tmp_path / "good.dxf")
+    done = sextant("map", "check", str(path), "--layers", "WALLS=A-WALL")
+    assert done.returncode == 1
+    assert (
+        "nothing on the layers you named: WALLS=A-WALL (the file's unused layers: E-POWER, WALLS)"
+        in done.stderr
+    )
+    done = sextant("map", "check", str(path), "--units", "furlongs")
+    assert done.returncode == 2 and "invalid choice: 'furlongs'" in done.stderr
+
+
 def test_unreadable_input_is_exit_code_2(tmp_path: Path) -> None:
     done = sextant("map", "check", str(tmp_path / "none.dxf"))
     assert done.returncode == 2 and "cannot read" in done.stderr

@@ -136,7 +136,10 @@ class CameraIntrinsics:
 
     @staticmethod
     def load_json(path: str | Path) -> CameraIntrinsics:
-        return CameraIntrinsics.from_json(Path(path).read_text(encoding="utf-8"))
+        try:
+            return CameraIntrinsics.from_json(Path(path).read_text(encoding="utf-8"))
+        except (ValueError, OSError) as exc:
+            raise ValueError(f"{path}: {exc}") from exc
 
 
 # -- scene ----------------------------------------------------------------------------------------------

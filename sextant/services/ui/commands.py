@@ -89,6 +89,8 @@ def cmd_remove(args: argparse.Namespace) -> int:
 
 def cmd_list(args: argparse.Namespace) -> int:
     path = _path(args)
+    if not path.exists():
+        raise CommandError(f"{path}: no accounts file (`sextant operators --file {path} add NAME` makes one)")
     for account in sorted(_load(path).values(), key=lambda a: a.name):
         print(f"{account.name}\t{account.role}")
     return 0
