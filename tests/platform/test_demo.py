@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import socket
 import subprocess
 import sys
 
@@ -29,3 +30,23 @@ def test_demo_runs_the_services_and_records(tmp_path, bus_port):
     info = recording_info(recording)
     topics = {c.topic for c in info.channels}
     assert {"sx/r1/odom", "sx/r1/scan", "sx/r1/truth"} <= topics and info.damage is None
+
+
+def test_a_second_demo_on_the_same_ports_is_refused(tmp_path, bus_port):
+    config = tmp_path / "demo.toml"
+    config.write_text(
+        f'[bus]\nport = {bus_port}\n[demo]\nprocesses = [{{ service = "sim", robot = "r1" }}]\n'
+        f'[sim]\nvenue = "{tmp_path}/venue"\n'
+    )
+    with socket.socket() as first:  # the first demo's rendezvous
+        first.bind(("127.0.0.1", bus_port))
+        first.listen()
+        result = subprocess.run(
+            [sys.executable, "-m", "sextant", "demo", "--config", str(config), "--duration", "5"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert result.returncode == 2, result.stderr
+    assert f"[bus] port {bus_port} in use: another demo or Sextant service" in result.stderr
+    assert "Traceback" not in result.stderr and not (tmp_path / "venue").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import socket
 import threading
 import time
 from collections.abc import Callable
@@ -13,6 +14,7 @@ from typing import Any, Literal
 
 from google.protobuf.message import Message
 
+from sextant.errors import CommandError
 from sextant.schemas import InitialPose, MarkResult, MissionState, MissionStatus, PoseStatus
 from sextant.services.bus import streams as st
 from sextant.services.bus.config import from_table, load_toml
@@ -116,6 +118,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     tables = load_toml(args.config)
     demo = from_table(DemoConfig, tables.get("demo"), f"{args.config} [demo]")
     bus_config = from_table(BusConfig, tables.get("bus"), f"{args.config} [bus]")
+    busy = ports_in_use(demo, bus_config, tables)
+    if busy:
+        raise CommandError(
+            f"{', '.join(busy)} in use: another demo or Sextant service runs on this machine "
+            f"(stop it, or give this demo other ports in {args.config})"
+        )
     if demo.venue is not None:
         prepare_venue(demo.venue)
     specs = [
@@ -135,6 +143,24 @@ def cmd_demo(args: argparse.Namespace) -> int:
     for line in demo_results(tables, started):
         log.info("%s", line)
     return 0
+
+
+def ports_in_use(demo: DemoConfig, bus: BusConfig, tables: dict[str, Any]) -> list[str]:
+    """The loopback ports the demo's services would take that something already listens on: the
+    embedded rendezvous (a second demo would join the first one's bus) and the operator's page."""
+    wanted = []
+    if bus.mode == "embedded":
+        wanted.append((f"[bus] port {bus.port}", bus.port))
+    if any(p.service == "ui" for p in demo.processes):
+        port = int(tables.get("ui", {}).get("port", 8080))
+        wanted.append((f"[ui] port {port}", port))
+    busy = []
+    for what, port in wanted:
+        with socket.socket() as probe:
+            probe.settimeout(0.5)
+            if port and probe.connect_ex(("127.0.0.1", port)) == 0:
+                busy.append(what)
+    return busy
 
 
 def demo_results(tables: dict[str, Any], since_s: float) -> list[str]:
