@@ -27,8 +27,11 @@ def hall(tmp_path_factory):
     return venue
 
 
-def run(hall, core: EstimatorCore, seconds: float) -> tuple[np.ndarray, list[int]]:
-    """Drive a gentle S-curve; return (time_s, position error m, heading error rad) rows and statuses."""
+def run(
+    hall, core: EstimatorCore, seconds: float, scans_until_s: float = math.inf
+) -> tuple[np.ndarray, list[int]]:
+    """Drive a gentle S-curve; return (time_s, position error m, heading error rad) rows and statuses.
+    After ``scans_until_s`` the laser is silent."""
     robot = SimRobot(SimConfig(venue=hall, seed=5, start=list(START)), "r1", 0)
     x, y, yaw = START
     init = InitialPose(header=Header(stamp_ns=0), x_m=x + 0.3, y_m=y - 0.05, yaw_rad=yaw + math.radians(5.0))
@@ -40,7 +43,7 @@ def run(hall, core: EstimatorCore, seconds: float) -> tuple[np.ndarray, list[int
         for i in range(int(seconds * 10)):
             robot.command(VelocityCommand(linear_mps=0.4, angular_radps=0.12 * math.sin(i / 50)))
             for stream, msg in robot.advance(robot.stamp_ns + NS // 10):
-                if stream in ("odom", "scan", "truth"):
+                if stream in ("odom", "truth") or (stream == "scan" and i < scans_until_s * 10):
                     yield f"sx/r1/{stream}", msg
 
     truth, poses = {}, {}
@@ -87,6 +90,23 @@ def test_a_core_without_laser_features_does_not_converge(hall):
     )
     rows, _ = run(hall, core, 8.0)
     assert np.mean(rows[rows[:, 0] > 5.0][:, 1]) > 0.2
+
+
+def test_scans_with_nothing_usable_leave_the_status_to_the_covariance(hall):
+    """14 s of scans with nothing in range (a glass façade ahead): uncertain, as the covariance says,
+    not lost; lost is for features the map rejects, or no scans at all. (Sigma alone would say lost
+    here from 0.5 m, so that bound is moved out of the way.)"""
+    config = EstimatorConfig(max_wall_range_m=0.5, max_pillar_range_m=0.5, lost_sigma_m=5.0)
+    core = EstimatorCore("r1", MapModel.from_world(read_dxf(hall / "map.dxf")), config)
+    _, status = run(hall, core, 14.0)
+    assert status[-1] == PoseStatus.POSE_STATUS_UNCERTAIN
+
+
+def test_a_silent_laser_is_lost_after_lost_after_s(hall):
+    core = EstimatorCore("r1", MapModel.from_world(read_dxf(hall / "map.dxf")), EstimatorConfig())
+    rows, status = run(hall, core, 16.0, scans_until_s=4.0)
+    assert PoseStatus.POSE_STATUS_LOST not in status[: int(np.searchsorted(rows[:, 0], 13.5))]
+    assert status[-1] == PoseStatus.POSE_STATUS_LOST
 
 
 def test_the_seeds_ekf_baseline_runs_on_the_same_data(hall):

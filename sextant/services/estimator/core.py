@@ -20,7 +20,10 @@ Between scans the pose is published at odometry rate: the latest optimised pose 
 odometry since, its covariance the smoother's marginal plus the map's share (``MapErrorFloor``: the
 CAD errors of the entities in view, which repeated views do not average away).
 Status: localised, uncertain (position sigma over ``uncertain_sigma_m``), or lost
-(no accepted feature for ``lost_after_s``, or sigma over ``lost_sigma_m``).
+(sigma over ``lost_sigma_m``; no scan for ``lost_after_s``; or, for ``lost_after_s``, scans whose
+features the map rejects and none it accepts: the estimate no longer fits). Scans with nothing usable in
+them (a glass façade ahead, everything out of range) leave the status to the covariance, which grows
+with the odometry: the robot is uncertain there, not lost, and sees the map again when it turns.
 """
 
 from __future__ import annotations
@@ -296,6 +299,9 @@ class EstimatorCore:
         self._init: InitialPose | None = None
         self._last: tuple[int, np.ndarray, np.ndarray, np.ndarray] | None = None  # stamp, odom, pose, cov
         self._last_feature_ns: int | None = None
+        self._last_scan_ns: int | None = None
+        self._rejected_unmatched = 0
+        """Features rejected since the last accepted one (a run of them: the estimate no longer fits)."""
         self._views = ViewWeights(
             self.config.decorrelation_m, self.config.decorrelation_rad, self.config.min_view_weight
         )
@@ -354,6 +360,8 @@ class EstimatorCore:
         self._map_cov = np.zeros((3, 3))
         self._floor = MapErrorFloor(self.config.map_memory_s)
         self._last_feature_ns = int(msg.header.stamp_ns)
+        self._last_scan_ns = int(msg.header.stamp_ns)
+        self._rejected_unmatched = 0
 
     @property
     def initialised(self) -> bool:
@@ -410,8 +418,11 @@ class EstimatorCore:
         pose, cov = self._optimise(stamp, pred, factors)
         self._last = (stamp, odom_now, pose, cov)
         self.scans_processed += 1
+        self._last_scan_ns = stamp
         if report.measurements:
-            self._last_feature_ns = stamp
+            self._last_feature_ns, self._rejected_unmatched = stamp, 0
+        else:
+            self._rejected_unmatched += report.rejected
         if self.keep_reports:
             self.reports.append(report)
         return report
@@ -515,8 +526,11 @@ class EstimatorCore:
 
     def _status(self, stamp_ns: int, cov: np.ndarray) -> int:
         sigma = math.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0))
-        silent_s = (stamp_ns - (self._last_feature_ns or stamp_ns)) * 1e-9
-        if sigma > self.config.lost_sigma_m or silent_s > self.config.lost_after_s:
+        last_feature = stamp_ns if self._last_feature_ns is None else self._last_feature_ns
+        last_scan = stamp_ns if self._last_scan_ns is None else self._last_scan_ns
+        unmatched_s = (stamp_ns - last_feature) * 1e-9 if self._rejected_unmatched else 0.0
+        blind_s = (stamp_ns - last_scan) * 1e-9
+        if sigma > self.config.lost_sigma_m or max(unmatched_s, blind_s) > self.config.lost_after_s:
             return PoseStatus.POSE_STATUS_LOST
         if sigma > self.config.uncertain_sigma_m:
             return PoseStatus.POSE_STATUS_UNCERTAIN
