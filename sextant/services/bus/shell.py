@@ -126,8 +126,15 @@ def service_module(name: str) -> Any:
         ) from None
 
 
-def run_core(ctx: ServiceContext, core: Core) -> None:
-    """Drive ``core`` from the bus until ``ctx.stop``; one lock keeps the core single-threaded."""
+def run_core(
+    ctx: ServiceContext,
+    core: Core,
+    period_s: float = 0.0,
+    tick: Callable[[int], list[Output]] | None = None,
+) -> None:
+    """Drive ``core`` from the bus until ``ctx.stop``; one lock keeps the core single-threaded.
+    With ``tick``, also call it every ``period_s`` (with the time, under the same lock) and emit
+    what it returns: work kept off the per-message path."""
     lock = threading.Lock()
 
     def on_message(key: str, msg: Message) -> None:
@@ -138,7 +145,13 @@ def run_core(ctx: ServiceContext, core: Core) -> None:
     for keyexpr, typ in core.inputs().items():
         stream = st.stream_for_key(keyexpr.replace("*", "x"))
         ctx.bus.subscribe(keyexpr, on_message, typ, stream.qos if stream else None)
-    ctx.stop.wait()
+    if tick is None:
+        ctx.stop.wait()
+        return
+    while not ctx.stop.wait(period_s):
+        with lock:
+            outputs = tick(ctx.now_ns())
+        ctx.emit(outputs)
 
 
 def _serve_clock(ctx: ServiceContext) -> threading.Thread:
