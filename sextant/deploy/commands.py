@@ -19,6 +19,7 @@ from pathlib import Path
 
 from sextant.deploy import certs, fleet, mote, router, toml, units
 from sextant.errors import CommandError
+from sextant.services.bus import streams as st
 from sextant.services.bus.config import ConfigError, from_table
 from sextant.services.bus.shell import SERVICES
 
@@ -79,7 +80,7 @@ def _register_certs(sub: argparse._SubParsersAction) -> None:
     c.add_parser("init", help="make the fleet CA").set_defaults(func=cmd_certs_init)
     r = c.add_parser("robot", help="make a robot's certificate (common name = robot name)")
     r.add_argument("name")
-    r.set_defaults(func=cmd_certs_issue)
+    r.set_defaults(func=cmd_certs_robot)
     b = c.add_parser("base", help="make the base's certificate")
     b.add_argument("--host", action="append", default=[],
                    help="a DNS name or IP robots use to reach the base (repeatable)")  # fmt: skip
@@ -90,6 +91,15 @@ def cmd_certs_init(args: argparse.Namespace) -> int:
     cert = certs.init(args.dir, allow_in_repository=args.allow_in_repository)
     print(f"fleet CA written: {cert} (its key beside it: keep that directory on the operator's machine)")
     return 0
+
+
+def cmd_certs_robot(args: argparse.Namespace) -> int:
+    """A robot's certificate: its common name must be usable as the robot's ``--robot`` name."""
+    if args.name == fleet.BASE_CN:
+        raise CommandError(f"{args.name!r} is the base's identity: use `sextant certs base`")
+    if problem := st.robot_name_problem(args.name):
+        raise CommandError(f"robot name {args.name!r}: {problem}")
+    return cmd_certs_issue(args)
 
 
 def cmd_certs_issue(args: argparse.Namespace) -> int:

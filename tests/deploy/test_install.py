@@ -269,3 +269,14 @@ def test_a_router_without_its_certificate_files_names_the_missing_one(tmp_path: 
     assert f"{config} [router.zenoh] 'transport/link/tls/root_ca_certificate': /etc/sextant/pki/ca.pem" in (
         done.stderr
     )
+
+
+@pytest.mark.parametrize("name", ["r1.local", "base", "_r1", "a/b"])
+def test_certs_robot_refuses_a_name_no_robot_can_have(tmp_path: Path, name: str) -> None:
+    directory = tmp_path / "fleet"
+    assert sextant("certs", "--dir", str(directory), "init").returncode == 0
+    before = sorted(directory.rglob("*"))
+    done = sextant("certs", "--dir", str(directory), "robot", name)
+    assert done.returncode != 0
+    assert repr(name) in done.stderr and "Traceback" not in done.stderr
+    assert sorted(directory.rglob("*")) == before  # refused before anything is written
