@@ -41,6 +41,7 @@ from sextant.services.basestation.fusion import FleetFusion, FusionConfig
 from sextant.services.bus import streams as st
 from sextant.services.bus.lockstep import LockstepRunner
 from sextant.services.detector.core import DetectorConfig, DetectorCore
+from sextant.services.detector.gas import RULES
 
 log = logging.getLogger(__name__)
 
@@ -135,13 +136,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--first-seed", type=int, default=1000, help="reported figures use seeds >= 1000")
     p.add_argument("--json", required=True, type=Path, help="metrics output")
     p.add_argument("--routes", choices=ROUTE_RULES, default="explore", help="robots' routes (see eval.rf)")
+    p.add_argument(
+        "--gas-rule", choices=RULES, default=DetectorConfig().gas_rule, help="detection rule (GasConfig.rule)"
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
     if any(s < 1000 for s in seeds):
         log.warning("seeds below 1000 are for tuning: these figures must not be reported")
-    noise, drive_cfg, detector = PoseNoiseConfig(), DriveConfig(), DetectorConfig()
+    noise, drive_cfg, detector = PoseNoiseConfig(), DriveConfig(), DetectorConfig(gas_rule=args.gas_rule)
     wall0 = time.perf_counter()
     runs = [run_once(s, noise, drive_cfg, detector, args.routes) for s in seeds]
     sources = sum(r.sources for r in runs)

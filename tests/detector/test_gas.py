@@ -6,6 +6,7 @@ from __future__ import annotations
 import itertools
 
 import numpy as np
+import pytest
 
 from sextant.drivers.sim.co2 import Co2Sensor, Co2SensorConfig, GasPlume, GasSource, PlumeConfig
 from sextant.services.detector.gas import GasConfig, GasDetector
@@ -54,3 +55,20 @@ def test_source_found_within_5_m_with_lag_compensation() -> None:
 
 def test_clean_run_has_no_detection() -> None:
     assert drive([], GasConfig()) == []
+
+
+def test_rise_rule_finds_a_weak_source_the_threshold_misses() -> None:
+    """A weak release (its room peaks far below 1400 ppm) stands out of the hallway's air: the rise
+    rule detects it at the source, the absolute threshold does not, and clean air gives nothing."""
+    weak = [GasSource("41-G", *SOURCE, 0, 10.0)]
+    assert drive(weak, GasConfig(threshold_ppm=1400.0)) == []
+    dets = drive(weak, GasConfig(rule="rise", rise_margin_ppm=200.0))
+    assert len(dets) == 1
+    assert dets[0].peak_ppm < 1400.0
+    assert np.linalg.norm(dets[0].position_m[:2] - np.array(SOURCE)) < 2.0
+    assert drive([], GasConfig(rule="rise", rise_margin_ppm=200.0)) == []
+
+
+def test_bad_rule_is_named() -> None:
+    with pytest.raises(ValueError, match="rule 'gradient'"):
+        GasConfig(rule="gradient")

@@ -4,10 +4,11 @@ multi-start last ran, and the height's variance covers what receivers at one hei
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from sextant.drivers.sim.wifi import WifiConfig, WifiScanner, make_phone
 from sextant.services.detector.core import DetectorConfig, DetectorCore
-from sextant.services.detector.lateration import LaterationConfig, RobustLaterator
+from sextant.services.detector.lateration import LaterationConfig, RobustLaterator, storey_height
 from sextant.services.detector.pathloss import PathLossModel
 from tests.detector.samples import l_shape, scan_run
 from tests.detector.test_withdraw import drive
@@ -66,3 +67,19 @@ def test_the_core_sends_the_restarted_estimate_once_and_only_for_new_data() -> N
     assert np.hypot(det.position.x_m - 13.0, det.position.y_m - 7.0) < 5.0
     assert "height" in det.note
     assert core.refine(101 * 10**9) == []  # nothing new since: no search, nothing sent
+
+
+def test_an_open_height_is_put_on_the_storey_that_hears_the_phone_best() -> None:
+    """A robot drives the ground floor (antenna 0.4 m) and a mezzanine deck (5.4 m); the phone lies on
+    the deck. The height the data leave open is centred on the deck's receivers, not between the
+    two storeys."""
+    z = np.array([0.4, 0.4, 0.4, 5.4, 5.4])
+    weights = np.array([1.0, 1.0, 1.0, 1.0, 1.0])
+    floors = np.array([1, 1, 1, 2, 2])
+    deck_strongest = np.array([-70.0, -68.0, -72.0, -50.0, -55.0])
+    ground_strongest = np.array([-40.0, -68.0, -72.0, -50.0, -55.0])
+    assert storey_height(z, weights, floors, deck_strongest) == pytest.approx(5.4)
+    assert storey_height(z, weights, floors, ground_strongest) == pytest.approx(0.4)
+    # No weight on the strongest storey yet: the mean of all receivers.
+    unweighted = np.array([1.0, 1.0, 1.0, 0.0, 0.0])
+    assert storey_height(z, unweighted, floors, np.array([-70.0] * 3 + [-50.0] * 2)) == pytest.approx(0.4)

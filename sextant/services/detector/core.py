@@ -75,6 +75,14 @@ class DetectorConfig:
     been best: inverting the 20 s lag from a five-sample slope amplifies the noise of a short look."""
     gas_deconvolve: bool = False
     """Invert the SCD30's lag before the threshold (``GasConfig.deconvolve``)."""
+    gas_rule: str = "threshold"
+    """``threshold`` (``gas_threshold_ppm``) or ``rise`` (``gas_rise_margin_ppm`` above the robot's
+    local background over ``gas_background_s``; ``GasConfig.rule``). Threshold by default: in the
+    urban plant a weak decoy in a small room rises higher above its background than a real source in
+    a large room (tuning seeds 5-14, ``eval gas --gas-rule``: rise 200 ppm scored 22 of 30 sources with
+    24 false reports; the threshold 17 of 30 with none), and the targets allow no false detection."""
+    gas_rise_margin_ppm: float = 200.0
+    gas_background_s: float = 300.0
     gas_lag_s: float = 20.0
     gas_window: int = 5
     gas_separation_m: float = 5.0
@@ -122,6 +130,9 @@ class DetectorConfig:
             self.gas_lag_s,
             self.gas_separation_m,
             deconvolve=self.gas_deconvolve,
+            rule=self.gas_rule,
+            rise_margin_ppm=self.gas_rise_margin_ppm,
+            background_s=self.gas_background_s,
         )
 
 

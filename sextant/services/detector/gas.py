@@ -6,6 +6,14 @@ so the value read now was breathed in back along the path. Above the threshold (
 runs) a detection is made; a stronger reading within ``separation_m`` moves that detection to the
 stronger place (the seed's own improvement: the strongest reading of the area, not the first over the
 threshold) instead of making another one, so there is at most one detection per 5 m.
+
+Two rules decide when a reading counts (``GasConfig.rule``): ``threshold``, the seed's absolute
+level, and ``rise``, a reading that rises ``rise_margin_ppm`` above the local background (the median
+of the robot's own smoothed readings over the last ``background_s``): a plume recognised by standing
+out of the air around it, however weak the room around the source leaves it. Both then keep the
+strongest (lag-compensated) reading of the area. Neither tells a strong source in a large room from a
+weak one in a small room: both rise and peak, and the small room's peak is the higher (see
+``DetectorConfig.gas_rule``).
 """
 
 from __future__ import annotations
@@ -17,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 NS_PER_S = 1_000_000_000
+RULES = ("threshold", "rise")
 
 
 @dataclass(frozen=True)
@@ -29,10 +38,19 @@ class GasConfig:
     deconvolve: bool = True
     """Invert the sensor's first-order lag (input = y + lag_s dy/dt, slope fitted over the window):
     a short visit to a room then reads what the room holds, not a third of it."""
+    rule: str = "threshold"
+    """``threshold``: a reading at or above ``threshold_ppm``; ``rise``: ``rise_margin_ppm`` above the
+    local background (see the module docstring)."""
+    rise_margin_ppm: float = 200.0
+    background_s: float = 300.0
 
     def validate(self) -> None:
         if self.threshold_ppm <= 0.0 or self.window < 1 or self.lag_s < 0.0 or self.separation_m <= 0.0:
             raise ValueError("gas: threshold_ppm, separation_m must be positive; window >= 1; lag_s >= 0")
+        if self.rule not in RULES:
+            raise ValueError(f"gas: rule {self.rule!r} is not one of {', '.join(RULES)}")
+        if self.rise_margin_ppm <= 0.0 or self.background_s <= 0.0:
+            raise ValueError("gas: rise_margin_ppm and background_s must be positive")
 
     def __post_init__(self) -> None:
         self.validate()
@@ -92,6 +110,8 @@ class GasDetector:
         self.trail = PoseTrail(max(self.config.pose_history_s, self.config.lag_s + 10.0))
         self._window: deque[float] = deque(maxlen=self.config.window)
         self._stamps: deque[int] = deque(maxlen=self.config.window)
+        self._recent: deque[tuple[int, float]] = deque()
+        """(stamp, smoothed reading) over the last ``background_s``, for the local background."""
         self.detections: list[GasDetection] = []
 
     def add_pose(self, stamp_ns: int, position_m: np.ndarray, floor: int) -> None:
@@ -106,12 +126,23 @@ class GasDetector:
         if len(self._window) < self.config.window:
             return None
         smoothed, at_ns = self._input_estimate()
-        if smoothed < self.config.threshold_ppm:
+        if not self._counts(stamp_ns, smoothed):
             return None
         where = self.trail.at(at_ns)
         if where is None:
             return None
         return self._place(stamp_ns, where[0], where[1], smoothed)
+
+    def _counts(self, stamp_ns: int, smoothed_ppm: float) -> bool:
+        """Whether this smoothed reading is a detection's reading under the configured rule."""
+        if self.config.rule == "threshold":
+            return smoothed_ppm >= self.config.threshold_ppm
+        self._recent.append((stamp_ns, smoothed_ppm))
+        horizon_ns = stamp_ns - int(self.config.background_s * NS_PER_S)
+        while self._recent[0][0] < horizon_ns:
+            self._recent.popleft()
+        background_ppm = float(np.median([v for _, v in self._recent]))
+        return smoothed_ppm - background_ppm >= self.config.rise_margin_ppm
 
     def _input_estimate(self) -> tuple[float, int]:
         """(concentration the sensor was exposed to, the stamp it refers to)."""

@@ -45,6 +45,11 @@ HEIGHT_SPAN_M = 12.0  # the height profile looks this far above the lowest recei
 HEIGHT_STEP_M = 1.0
 HEIGHT_DELTA_COST = 2.0  # heights within this much Huber cost (2 sigma, one parameter) fit as well
 HEIGHT_DECIDED_M = 4.0  # a range no wider than this: the data place the height
+HEIGHT_OFF_STOREY_M = 1.5  # a range starting this far above the storey's receivers moves the phone off it
+HEIGHT_OTHER_CHUNKS = 20
+"""Chunks measured at other heights (another storey) needed before a range lifted off the storey is
+adopted: a few far scans from a mezzanine, ruled by reflections, otherwise decide a confident wrong
+height (tuning seed 6: 9 scans from 24-30 m put a phone 7.5 m up at 2.4-3.9 m, sigma 0.8 m)."""
 
 
 @dataclass(frozen=True)
@@ -369,6 +374,18 @@ def solve_batch(p: Problem, seeds: list[np.ndarray], k: float) -> tuple[np.ndarr
     return best
 
 
+def storey_height(z_m: np.ndarray, weights: np.ndarray, floors: np.ndarray, rssi_dbm: np.ndarray) -> float:
+    """Where the prior of a height the data leave open is centred: the receivers' mean height on the
+    storey that hears the phone best (the floor of the strongest chunk). Receivers on two storeys (a
+    robot on the ground floor and the mezzanine) do not make a phone between the two plausible."""
+    on = floors == floors[int(np.argmax(rssi_dbm))]
+    if float(weights[on].sum()) <= 0.0:
+        on = np.ones_like(on)
+    if float(weights[on].sum()) <= 0.0:
+        return float(np.mean(z_m[on]))
+    return float(np.average(z_m[on], weights=weights[on]))
+
+
 def fold_height(theta: np.ndarray, receiver_z_m: np.ndarray, z0_m: float) -> np.ndarray:
     """Receivers all at one height see a transmitter below them as its mirror above (same distances);
     a phone lies on or above the floor the robots drive on, so take the upper one."""
@@ -568,12 +585,17 @@ class RobustLaterator:
         grad = np.r_[0.0, 0.0, r[[1, 0, 2, 3]] / sig]
         return info, grad, r
 
+    def _mean_rssi(self, n: int) -> np.ndarray:
+        return self.chunks.sum_rssi[:n] / self.chunks.count[:n]
+
     def _prior_problem(self) -> Problem:
         """A Problem holding only the priors (height from the stored chunk weights)."""
         n = self.chunks.size
         z0 = self._height_anchor
         if z0 is None:
-            z0 = float(np.average(self.terms.moment_q[:n, 2], weights=self.terms.moment_w[:n]))
+            z0 = storey_height(
+                self.terms.moment_q[:n, 2], self.terms.moment_w[:n], self.chunks.floor[:n], self._mean_rssi(n)
+            )
         empty = np.zeros((0, 3)), np.zeros(0), np.zeros(0)
         return Problem(
             *empty, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
@@ -654,7 +676,7 @@ class RobustLaterator:
         q, rssi, scale = self._chunk_data(idx)
         return Problem(
             q, rssi, scale, self.model.rssi_at_1m_dbm, self.model.exponent, self.config.exponent_prior_sigma,
-            float(np.average(q[:, 2], weights=scale)) if self._height_anchor is None
+            storey_height(q[:, 2], scale, self.chunks.floor[idx], rssi) if self._height_anchor is None
             else self._height_anchor, self.config.height_prior_sigma_m,
             self.config.estimate_exponent, self.config.offset_prior_sigma_db, self.config.estimate_offset,
             self.walls, self.chunks.floor[idx], self.config.wall_loss_prior_db,
@@ -704,7 +726,12 @@ class RobustLaterator:
         self._reseed_job, self._since_reseed = None, 0
         self._height_range, best = self._height_profile(p)
         lo, hi = self._height_range
-        if hi - lo <= HEIGHT_DECIDED_M and hi < float(p.q[:, 2].min()) + HEIGHT_SPAN_M:
+        decided, unsupported = self._height_decided(p, lo, hi)
+        if unsupported:
+            # A range off the storey that too few receivers elsewhere support is the model's, not the
+            # data's: the height stays open from the storey up to the profile's top.
+            self._height_range = (min(lo, self._storey_m()), float(p.q[:, 2].min()) + HEIGHT_SPAN_M)
+        if decided:
             # The data place the height (receivers at several heights): the prior follows them.
             self._height_anchor = float(best[2])
             self._theta = project(best, self.walls)
@@ -713,6 +740,24 @@ class RobustLaterator:
         self._relinearise(np.arange(n))
         self.terms.resum(n)
         return changed
+
+    def _storey_m(self) -> float:
+        n = self.chunks.size
+        return storey_height(
+            self.terms.moment_q[:n, 2], self.terms.moment_w[:n], self.chunks.floor[:n], self._mean_rssi(n)
+        )
+
+    def _height_decided(self, p: Problem, lo: float, hi: float) -> tuple[bool, bool]:
+        """(whether the profile's range places the height, whether it lifts the phone off the storey
+        that hears it best without that backing). It places it when narrow, below the profile's top and,
+        if lifted off the storey, backed by ``HEIGHT_OTHER_CHUNKS`` chunks measured at other heights."""
+        n = self.chunks.size
+        storey_m = self._storey_m()
+        lifted = lo > storey_m + HEIGHT_OFF_STOREY_M
+        elsewhere = np.abs(self.terms.moment_q[:n, 2] - storey_m) > HEIGHT_OFF_STOREY_M
+        supported = not lifted or int(elsewhere.sum()) >= HEIGHT_OTHER_CHUNKS
+        narrow = hi - lo <= HEIGHT_DECIDED_M and hi < float(p.q[:, 2].min()) + HEIGHT_SPAN_M
+        return narrow and supported, lifted and not supported
 
     def _height_profile(self, p: Problem) -> tuple[tuple[float, float], np.ndarray]:
         """The heights, from the lowest receiver up ``HEIGHT_SPAN_M``, whose best fit (position, n,
@@ -779,7 +824,7 @@ class RobustLaterator:
             return None
         theta = self._theta
         cov = self._covariance()
-        floor = int(self.chunks.floor[int(np.argmax(self.chunks.sum_rssi[:n] / self.chunks.count[:n]))])
+        floor = int(self.chunks.floor[int(np.argmax(self._mean_rssi(n)))])
         est = Estimate(
             theta[:3].copy(), cov[:3, :3], float(theta[3]), floor, self.measurements, n, float(theta[4])
         )
