@@ -15,7 +15,7 @@ import argparse
 import json
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +41,7 @@ from sextant.services.basestation.fusion import FleetFusion, FusionConfig
 from sextant.services.bus import streams as st
 from sextant.services.bus.lockstep import LockstepRunner
 from sextant.services.detector.core import DetectorConfig, DetectorCore
-from sextant.services.detector.gas import RULES
+from sextant.services.detector.gas import RULES, RoomMap
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +58,8 @@ class GasRun:
     failures: list[dict[str, Any]]
     errors_m: list[float]
     wall_s: float
+    false_reports: list[dict[str, Any]] = field(default_factory=list)
+    """Each false detection with where it was and the source nearest to it."""
 
 
 def co2_sensor(plume: GasPlume, seed: int, height_m: float) -> SensorFn:
@@ -98,7 +100,8 @@ def run_once(
     plume.advance_to(int(drive_cfg.start_s * NS))
     rng = np.random.default_rng([seed, 3])
     trajectories = {r: drive(route, scene, drive_cfg, noise, rng) for r, route in scene.routes.items()}
-    cores = [DetectorCore(r, detector) for r in trajectories]
+    rooms = RoomMap(scene.map_walls)  # the given map's rooms (emission rule), never the world's
+    cores = [DetectorCore(r, detector, rooms=rooms) for r in trajectories]
     fusion = FleetFusion(FusionConfig())
     runner = LockstepRunner([*cores, RecordRelay(), fusion])
     sensor = co2_sensor(plume, seed, drive_cfg.antenna_height_m)
@@ -112,14 +115,21 @@ def score(seed: int, truth: list[dict[str, Any]], reports: list, wall_s: float) 
     """Each report is matched to the nearest source on its floor; only real sources within 5 m score."""
     real = [g for g in truth if not g.get("decoy")]
     found: dict[str, float] = {}
-    false = 0
+    false: list[dict[str, Any]] = []
     for det in reports:
         xy = np.array([det.position.x_m, det.position.y_m])
         same_floor = [g for g in truth if g["floor"] == det.floor]
         dist = [float(np.linalg.norm(xy - np.array([g["x_m"], g["y_m"]]))) for g in same_floor]
         k = int(np.argmin(dist)) if dist else -1
         if k < 0 or dist[k] > SCORE_M or same_floor[k].get("decoy"):
-            false += 1
+            nearest = (
+                f"nearest source {same_floor[k]['name']}{' (decoy)' if same_floor[k].get('decoy') else ''}"
+                f" at {dist[k]:.1f} m"
+                if k >= 0
+                else "no source on its floor"
+            )
+            where = f"({xy[0]:.1f}, {xy[1]:.1f}) floor {det.floor}"
+            false.append({"seed": seed, "reason": f"false detection at {where}: {nearest}; {det.note}"})
             continue
         name = same_floor[k]["name"]
         found[name] = min(found.get(name, np.inf), dist[k])
@@ -128,7 +138,8 @@ def score(seed: int, truth: list[dict[str, Any]], reports: list, wall_s: float) 
         for g in real
         if g["name"] not in found
     ]
-    return GasRun(seed, len(real), len(found), false, len(reports), failures, sorted(found.values()), wall_s)
+    errors = sorted(found.values())
+    return GasRun(seed, len(real), len(found), len(false), len(reports), failures, errors, wall_s, false)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -139,13 +150,30 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--gas-rule", choices=RULES, default=DetectorConfig().gas_rule, help="detection rule (GasConfig.rule)"
     )
+    p.add_argument(
+        "--gas-emission-ppm-m2",
+        type=float,
+        default=DetectorConfig().gas_emission_threshold_ppm_m2,
+        help="emission rule: threshold on rise x map-room area, ppm m2 (gas_emission_threshold_ppm_m2)",
+    )
+    p.add_argument(
+        "--gas-room-radius-m",
+        type=float,
+        default=DetectorConfig().gas_room_radius_m,
+        help="emission rule: the room floor counted around a reading (gas_room_radius_m)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.runs))
     if any(s < 1000 for s in seeds):
         log.warning("seeds below 1000 are for tuning: these figures must not be reported")
-    noise, drive_cfg, detector = PoseNoiseConfig(), DriveConfig(), DetectorConfig(gas_rule=args.gas_rule)
+    noise, drive_cfg = PoseNoiseConfig(), DriveConfig()
+    detector = DetectorConfig(
+        gas_rule=args.gas_rule,
+        gas_emission_threshold_ppm_m2=args.gas_emission_ppm_m2,
+        gas_room_radius_m=args.gas_room_radius_m,
+    )
     wall0 = time.perf_counter()
     runs = [run_once(s, noise, drive_cfg, detector, args.routes) for s in seeds]
     sources = sum(r.sources for r in runs)
@@ -160,6 +188,7 @@ def run(args: argparse.Namespace) -> int:
         "seed_scored_fraction": {"mean": float(np.mean(fraction)), "std": float(np.std(fraction))},
         "errors_m": [e for r in runs for e in r.errors_m],
         "failures": [f for r in runs for f in r.failures],
+        "false_reports": [f for r in runs for f in r.false_reports],
         "per_seed": [r.__dict__ for r in runs],
     }
     out["conditions"] = conditions(

@@ -21,7 +21,7 @@ from google.protobuf.message import Message
 from sextant.schemas import Co2Reading, Detection, DetectionKind, PoseEstimate, PoseStatus, WifiScan
 from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
-from sextant.services.detector.gas import GasConfig, GasDetection, GasDetector, PoseTrail
+from sextant.services.detector.gas import GasConfig, GasDetection, GasDetector, PoseTrail, RoomMap
 from sextant.services.detector.lateration import Estimate, LaterationConfig, RobustLaterator
 from sextant.services.detector.objectmap import ObjectMap, ObjectMapConfig
 from sextant.services.detector.pathloss import PathLossModel, calibrate
@@ -80,9 +80,19 @@ class DetectorConfig:
     local background over ``gas_background_s``; ``GasConfig.rule``). Threshold by default: in the
     urban plant a weak decoy in a small room rises higher above its background than a real source in
     a large room (tuning seeds 5-14, ``eval gas --gas-rule``: rise 200 ppm scored 22 of 30 sources with
-    24 false reports; the threshold 17 of 30 with none), and the targets allow no false detection."""
+    24 false reports; the threshold 17 of 30 with none), and the targets allow no false detection.
+    ``emission`` (``gas_emission_threshold_ppm_m2``, needs ``maps``) separates real sources from decoys
+    on its estimate, but its detections in big rooms often land more than 5 m from the source (seeds
+    5-14: 24 of 30 scored, 8 false; with a 4 m radius and 3500 ppm·m² 23 and 4), so it is not the
+    default either."""
     gas_rise_margin_ppm: float = 200.0
     gas_background_s: float = 300.0
+    gas_emission_threshold_ppm_m2: float = 4700.0
+    """``emission`` rule: the rise above the local background times the floor area of the map room the
+    reading was taken in (within ``gas_room_radius_m``), ppm·m². A source's emission rate, not the air's
+    level, tells a cylinder from a person: the same rate holds a small room's air higher than a big
+    room's, but excess × area the same (``GasConfig.rule``). Needs ``maps``."""
+    gas_room_radius_m: float = 6.0
     gas_lag_s: float = 20.0
     gas_window: int = 5
     gas_separation_m: float = 5.0
@@ -133,7 +143,15 @@ class DetectorConfig:
             rule=self.gas_rule,
             rise_margin_ppm=self.gas_rise_margin_ppm,
             background_s=self.gas_background_s,
+            emission_threshold_ppm_m2=self.gas_emission_threshold_ppm_m2,
+            room_radius_m=self.gas_room_radius_m,
         )
+
+    def room_map(self) -> RoomMap | None:
+        """The rooms of ``maps`` (walls and doors), for the ``emission`` gas rule; ``None`` without maps."""
+        if not self.maps:
+            return None
+        return RoomMap({int(f): load_walls(path, f) for f, path in self.maps.items()})
 
 
 @dataclass
@@ -194,7 +212,11 @@ class DetectorCore:
     """See the module docstring."""
 
     def __init__(
-        self, robot: str, config: DetectorConfig | None = None, walls: WallMap | None = None
+        self,
+        robot: str,
+        config: DetectorConfig | None = None,
+        walls: WallMap | None = None,
+        rooms: RoomMap | None = None,
     ) -> None:
         self.robot = robot
         self.walls = walls
@@ -204,7 +226,9 @@ class DetectorCore:
         self.model = self.config.model()
         self.tracks: dict[str, Track] = {}
         self.trail = PoseTrail(120.0)
-        self.gas = GasDetector(self.config.gas())
+        if rooms is None and self.config.gas_rule == "emission":
+            rooms = self.config.room_map()  # the map's rooms, for the emission rule's areas
+        self.gas = GasDetector(self.config.gas(), rooms)
         self.known = {t["bssid"].lower(): KnownTransmitter(**t) for t in self.config.known_transmitters}
         self._cal_d: list[float] = []
         self._cal_rssi: list[float] = []

@@ -14,18 +14,48 @@ out of the air around it, however weak the room around the source leaves it. Bot
 strongest (lag-compensated) reading of the area. Neither tells a strong source in a large room from a
 weak one in a small room: both rise and peak, and the small room's peak is the higher (see
 ``DetectorConfig.gas_rule``).
+
+The third rule, ``emission``, detects on the source's strength instead of the air's: what tells a
+cylinder or a machine from a person or a vent is how much gas it gives off per second, Q. Where the
+room's air mixes and is exchanged at some rate, the excess it holds scales like Q / (room volume × air
+change), so a weak source in a small room reads as high as a strong one in a big room, while excess ×
+floor area stays ∝ Q. The detector estimates that product from the map alone (``RoomMap``): the rise
+of a reading above the robot's own background times the floor area of the map room it was taken in
+(doors shut), counted only within ``room_radius_m`` of the reading, so a corridor counts the stretch
+around the reading and an open hall a bounded disc, not the whole building. The sensor's air may come
+from anywhere along the last ``path_lags`` lags of path, so the smallest room there is charged. One
+detection per map room (no longer than ``room_merge_m``), at its strongest reading. The simulator
+(``sim.co2.GasPlume``) shares the physics the rule relies on (walls hold gas, doors pass it, uniform
+ventilation), but a room mixes there only over about sqrt(diffusivity × decay time), 4 m: a reading in a
+big room depends on how far from the source it is taken, not only on the room's size.
 """
 
 from __future__ import annotations
 
 import bisect
+import math
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
+
+from sextant.world.geometry import SegmentKind, Segments
 
 NS_PER_S = 1_000_000_000
-RULES = ("threshold", "rise")
+RULES = ("threshold", "rise", "emission")
+ROOM_BARRIERS = frozenset(
+    {
+        SegmentKind.WALL,
+        SegmentKind.PILLAR,
+        SegmentKind.GLASS,
+        SegmentKind.SLIDING_WALL,
+        SegmentKind.BUILDING,
+        SegmentKind.DOOR,
+    }
+)
+"""What bounds a room on the map: its walls and its doors taken as shut (a room, not the building)."""
 
 
 @dataclass(frozen=True)
@@ -43,6 +73,17 @@ class GasConfig:
     local background (see the module docstring)."""
     rise_margin_ppm: float = 200.0
     background_s: float = 300.0
+    emission_threshold_ppm_m2: float = 4700.0
+    """``emission``: (reading − local background) × map-room floor area at or above this. The product
+    is the excess the source holds in its room, ∝ its emission rate Q (module docstring)."""
+    room_radius_m: float = 6.0
+    """``emission``: only the room's floor within this distance of the reading counts (a corridor's
+    stretch around the reading, a disc of an open hall)."""
+    path_lags: float = 3.0
+    """``emission``: the path stretch, in sensor lags back from now, whose smallest room is charged."""
+    room_merge_m: float = 20.0
+    """``emission``: detections in one map room no longer than this are one (moved to its strongest
+    reading): a big room's air is over the threshold in places more than ``separation_m`` apart."""
 
     def validate(self) -> None:
         if self.threshold_ppm <= 0.0 or self.window < 1 or self.lag_s < 0.0 or self.separation_m <= 0.0:
@@ -51,6 +92,11 @@ class GasConfig:
             raise ValueError(f"gas: rule {self.rule!r} is not one of {', '.join(RULES)}")
         if self.rise_margin_ppm <= 0.0 or self.background_s <= 0.0:
             raise ValueError("gas: rise_margin_ppm and background_s must be positive")
+        emission = (self.emission_threshold_ppm_m2, self.room_radius_m, self.room_merge_m)
+        if min(emission) <= 0.0 or self.path_lags < 0.0:
+            raise ValueError(
+                "gas: emission_threshold_ppm_m2, room_radius_m, room_merge_m must be positive; path_lags >= 0"
+            )
 
     def __post_init__(self) -> None:
         self.validate()
@@ -83,6 +129,19 @@ class PoseTrail:
             self.stamps.popleft()
             self.poses.popleft()
 
+    def between(self, first_ns: int, last_ns: int, step_ns: int = NS_PER_S) -> list[tuple[np.ndarray, int]]:
+        """The poses stamped in [first_ns, last_ns], at most one per ``step_ns``."""
+        out: list[tuple[np.ndarray, int]] = []
+        next_ns = first_ns
+        for k in range(bisect.bisect_left(self.stamps, first_ns), len(self.stamps)):
+            stamp = self.stamps[k]
+            if stamp > last_ns:
+                break
+            if stamp >= next_ns:
+                out.append((np.array(self.poses[k][:3]), self.poses[k][3]))
+                next_ns = stamp + step_ns
+        return out
+
     def at(self, stamp_ns: int, tolerance_ns: int = 2 * NS_PER_S) -> tuple[np.ndarray, int] | None:
         """Linear interpolation between the poses around ``stamp_ns``; ``None`` outside the trail."""
         if (
@@ -102,11 +161,107 @@ class PoseTrail:
         return p0 + w * (p1 - p0), floor
 
 
-class GasDetector:
-    """Per robot: poses in, CO2 readings in, detections (new or moved) out."""
+class RoomMap:
+    """The rooms of the robot's map, per floor: walls and doors (shut) drawn on a grid of ``cell_m``;
+    ``area_m2`` says how much floor joins a point (4-neighbour, without crossing a wall or a door)
+    within a radius of it. Built from the map, never the world."""
 
-    def __init__(self, config: GasConfig | None = None) -> None:
+    def __init__(self, by_floor: Mapping[int, Segments], cell_m: float = 0.25, margin_m: float = 2.0) -> None:
+        if cell_m <= 0.0:
+            raise ValueError("rooms: cell_m must be positive")
+        self.cell_m = cell_m
+        self._floors: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        """floor -> (grid origin (x, y), room label per cell (rows x, cols y), 0 on walls and doors)."""
+        self._extent_m: dict[int, list[float]] = {}
+        """floor -> per room label - 1, the longer side of the room's bounding box."""
+        self._areas: dict[tuple[int, int, int, float], float] = {}
+        for floor, segments in by_floor.items():
+            keep = np.isin(segments.kind, [int(k) for k in ROOM_BARRIERS])
+            p1, p2 = np.asarray(segments.p1, float)[keep], np.asarray(segments.p2, float)[keep]
+            if not len(p1):
+                continue
+            pts = np.vstack([p1, p2])
+            origin = pts.min(axis=0) - margin_m
+            shape = np.ceil((pts.max(axis=0) + margin_m - origin) / cell_m).astype(int)
+            barrier = _raster(p1, p2, origin, cell_m, (int(shape[0]), int(shape[1])))
+            labels, _ = ndimage.label(~barrier)
+            self._floors[int(floor)] = (origin, labels)
+            self._extent_m[int(floor)] = [
+                max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) * cell_m
+                for sl in ndimage.find_objects(labels)
+            ]
+
+    def area_m2(self, x_m: float, y_m: float, floor: int, radius_m: float) -> float:
+        """Floor area (m²) of the map region around (x, y) within ``radius_m``; the disc's area where
+        the floor has no map or the point lies outside it, on a wall cell the nearest region's."""
+        grid = self._floors.get(floor)
+        if grid is None:
+            return math.pi * radius_m**2
+        i, j = (int(v) for v in np.floor((np.array([x_m, y_m]) - grid[0]) / self.cell_m))
+        key = (floor, i, j, radius_m)
+        if key not in self._areas:  # a robot passes the same cells again and again: count each once
+            self._areas[key] = self._area(grid[1], i, j, radius_m)
+        return self._areas[key]
+
+    def room_of(self, x_m: float, y_m: float, floor: int, max_extent_m: float) -> tuple[int, int] | None:
+        """(floor, room label) of the map room around (x, y) if that room is no longer than
+        ``max_extent_m`` (a room, not a corridor or a hall); ``None`` otherwise or off the map."""
+        grid = self._floors.get(floor)
+        if grid is None:
+            return None
+        i, j = (int(v) for v in np.floor((np.array([x_m, y_m]) - grid[0]) / self.cell_m))
+        labels = grid[1]
+        if not (0 <= i < labels.shape[0] and 0 <= j < labels.shape[1]) or not labels[i, j]:
+            return None
+        label = int(labels[i, j])
+        return (floor, label) if self._extent_m[floor][label - 1] <= max_extent_m else None
+
+    def _area(self, labels: np.ndarray, i: int, j: int, radius_m: float) -> float:
+        """The free cells joined to cell (i, j) without leaving the disc: a room's floor around the
+        point, not the cells behind a wall that join it only the long way round."""
+        disc = math.pi * radius_m**2
+        r = math.ceil(radius_m / self.cell_m)
+        i0, i1 = max(i - r, 0), min(i + r + 1, labels.shape[0])
+        j0, j1 = max(j - r, 0), min(j + r + 1, labels.shape[1])
+        if i0 >= i1 or j0 >= j1:
+            return disc
+        ii, jj = np.meshgrid(np.arange(i0, i1) - i, np.arange(j0, j1) - j, indexing="ij")
+        dist2 = (ii**2 + jj**2) * self.cell_m**2
+        local, _ = ndimage.label((labels[i0:i1, j0:j1] > 0) & (dist2 <= radius_m**2))
+        if 0 <= i < labels.shape[0] and 0 <= j < labels.shape[1] and local[i - i0, j - j0]:
+            label = local[i - i0, j - j0]
+        else:  # on a wall cell or off the grid: the nearest free cell's room
+            free = local > 0
+            if not free.any():
+                return disc
+            label = local[free][int(np.argmin(dist2[free]))]
+        return float(np.count_nonzero(local == label)) * self.cell_m**2
+
+
+def _raster(
+    p1: np.ndarray, p2: np.ndarray, origin: np.ndarray, cell_m: float, shape: tuple[int, int]
+) -> np.ndarray:
+    """Cells touched by the segments (sampled at a fifth of a cell)."""
+    out = np.zeros(shape, bool)
+    length = np.linalg.norm(p2 - p1, axis=1)
+    n = np.maximum(2, np.ceil(length / (cell_m / 5.0)).astype(int) + 1)
+    seg = np.repeat(np.arange(len(length)), n)
+    t = np.concatenate([np.linspace(0.0, 1.0, k) for k in n])
+    ij = np.floor((p1[seg] + (p2[seg] - p1[seg]) * t[:, None] - origin) / cell_m).astype(int)
+    ok = (ij[:, 0] >= 0) & (ij[:, 0] < shape[0]) & (ij[:, 1] >= 0) & (ij[:, 1] < shape[1])
+    out[ij[ok, 0], ij[ok, 1]] = True
+    return out
+
+
+class GasDetector:
+    """Per robot: poses in, CO2 readings in, detections (new or moved) out. The ``emission`` rule needs
+    the robot's map (``rooms``)."""
+
+    def __init__(self, config: GasConfig | None = None, rooms: RoomMap | None = None) -> None:
         self.config = config or GasConfig()
+        if self.config.rule == "emission" and rooms is None:
+            raise ValueError("gas: rule 'emission' needs the robot's map ([detector] maps) for room areas")
+        self.rooms = rooms
         self.trail = PoseTrail(max(self.config.pose_history_s, self.config.lag_s + 10.0))
         self._window: deque[float] = deque(maxlen=self.config.window)
         self._stamps: deque[int] = deque(maxlen=self.config.window)
@@ -126,23 +281,46 @@ class GasDetector:
         if len(self._window) < self.config.window:
             return None
         smoothed, at_ns = self._input_estimate()
-        if not self._counts(stamp_ns, smoothed):
-            return None
+        rise_ppm = self._rise(stamp_ns, smoothed)
         where = self.trail.at(at_ns)
-        if where is None:
+        if where is None or not self._counts(stamp_ns, smoothed, rise_ppm, where[0], where[1]):
             return None
         return self._place(stamp_ns, where[0], where[1], smoothed)
 
-    def _counts(self, stamp_ns: int, smoothed_ppm: float) -> bool:
-        """Whether this smoothed reading is a detection's reading under the configured rule."""
-        if self.config.rule == "threshold":
-            return smoothed_ppm >= self.config.threshold_ppm
+    def _rise(self, stamp_ns: int, smoothed_ppm: float) -> float:
+        """The reading above the local background: the median of the robot's own smoothed readings over
+        the last ``background_s`` (this one included)."""
         self._recent.append((stamp_ns, smoothed_ppm))
         horizon_ns = stamp_ns - int(self.config.background_s * NS_PER_S)
         while self._recent[0][0] < horizon_ns:
             self._recent.popleft()
-        background_ppm = float(np.median([v for _, v in self._recent]))
-        return smoothed_ppm - background_ppm >= self.config.rise_margin_ppm
+        return smoothed_ppm - float(np.median([v for _, v in self._recent]))
+
+    def emission_ppm_m2(self, stamp_ns: int, rise_ppm: float, position_m: np.ndarray, floor: int) -> float:
+        """The ``emission`` rule's estimate: the rise times the floor area of the smallest map room
+        (within ``room_radius_m``) among the lag-compensated place and the places of the last
+        ``path_lags`` × ``lag_s`` of path. The sensor's first-order cell still holds air breathed along
+        that stretch (a reading in the corridor just after a small room is the small room's air), so
+        the gas is charged to the smallest room it may have come from: the lower bound of the rate."""
+        assert self.rooms is not None
+        radius = self.config.room_radius_m
+        first_ns = stamp_ns - int(self.config.path_lags * self.config.lag_s * NS_PER_S)
+        places = [(position_m, floor), *self.trail.between(first_ns, stamp_ns)]
+        area = min(self.rooms.area_m2(float(p[0]), float(p[1]), f, radius) for p, f in places)
+        return rise_ppm * area
+
+    def _counts(
+        self, stamp_ns: int, smoothed_ppm: float, rise_ppm: float, position_m: np.ndarray, floor: int
+    ) -> bool:
+        """Whether this smoothed reading, placed at ``position_m``, is a detection's reading."""
+        if self.config.rule == "threshold":
+            return smoothed_ppm >= self.config.threshold_ppm
+        if self.config.rule == "rise":
+            return rise_ppm >= self.config.rise_margin_ppm
+        if rise_ppm <= 0.0:
+            return False
+        emission = self.emission_ppm_m2(stamp_ns, rise_ppm, position_m, floor)
+        return emission >= self.config.emission_threshold_ppm_m2
 
     def _input_estimate(self) -> tuple[float, int]:
         """(concentration the sensor was exposed to, the stamp it refers to)."""
@@ -157,11 +335,22 @@ class GasDetector:
         centre_ns = int(np.mean(self._stamps))
         return mean + self.config.lag_s * slope, centre_ns
 
+    def _room(self, position_m: np.ndarray, floor: int) -> tuple[int, int] | None:
+        """Under the ``emission`` rule, the map room a place is in (one source per room: the rule
+        estimates the room's source); ``None`` for the other rules, corridors and halls."""
+        if self.config.rule != "emission" or self.rooms is None:
+            return None
+        return self.rooms.room_of(float(position_m[0]), float(position_m[1]), floor, self.config.room_merge_m)
+
     def _place(self, stamp_ns: int, position_m: np.ndarray, floor: int, ppm: float) -> GasDetection | None:
         sep_m = self.config.separation_m
+        room = self._room(position_m, floor)
         near = [
             d for d in self.detections
-            if d.floor == floor and np.linalg.norm(d.position_m[:2] - position_m[:2]) < sep_m
+            if d.floor == floor and (
+                np.linalg.norm(d.position_m[:2] - position_m[:2]) < sep_m
+                or (room is not None and self._room(d.position_m, d.floor) == room)
+            )
         ]  # fmt: skip
         if not near:
             det = GasDetection(len(self.detections), position_m.copy(), floor, ppm, stamp_ns)
