@@ -177,7 +177,7 @@ def run_once(
             for stream, msg in robot.advance(robot.stamp_ns + TICK_NS):
                 if stream == "truth":
                     truth[msg.header.stamp_ns] = msg  # the evaluator's alone
-                elif stream in ("odom", "scan"):
+                elif stream in ("odom", "scan", "bumpers"):
                     for out in core.handle(f"sx/r1/{stream}", msg):
                         pose = out.msg
                         result.statuses.append(pose.status)

@@ -196,3 +196,25 @@ def test_a_far_pillars_range_is_unbiased_where_the_beams_first_return_comes_from
     assert len(radial) > 100
     assert abs(float(np.mean(radial))) < 0.003  # 1.8 mm (chords of the arcs); the whole cone: 6.1
     assert float(np.sqrt(np.mean(np.square(radial)))) < 0.006  # 4.3 mm; the whole cone: 7.9
+
+
+def test_a_pillars_icp_position_is_unbiased_where_footprints_straddle_its_corners():
+    # Noise-free scans of pillars of every shape 12-18 m away (footprints of 12-18 cm over corners,
+    # recesses and rounded edges), the beam grid at several phases: the flat-surface beam-width
+    # model alone puts them 3.0 mm near on average, rms 8.0 mm (recessed: 6.7 mm near); refined on
+    # each beam's expected first return (``footprint_icp``): -0.4 mm, rms 4.9 mm.
+    radial = []
+    for shape in ("rounded", "flats", "recessed"):
+        for dist in (12.0, 15.0, 18.0):
+            for q in range(4):
+                p = pillar(dist, 3.0, shape, q * math.pi / 4)
+                for j in range(6):
+                    pose = Pose2(0.0, 0.021 * j, 0.0)
+                    for m in measure(extractor([p]), [p], pose, **EXACT):
+                        if getattr(m, "kind", "") == "pillar":
+                            e, _ = m.error(vec(pose))
+                            u = (m.z - m.mount_m) / float(np.linalg.norm(m.z - m.mount_m))
+                            radial.append(float(e @ u))
+    assert len(radial) > 100
+    assert abs(float(np.mean(radial))) < 0.0015
+    assert float(np.sqrt(np.mean(np.square(radial)))) < 0.006

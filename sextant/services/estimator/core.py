@@ -38,7 +38,15 @@ import numpy as np
 from google.protobuf.message import Message
 from gtsam.symbol_shorthand import C, S, X
 
-from sextant.schemas import Header, InitialPose, LaserScan, PoseEstimate, PoseStatus, WheelOdometry
+from sextant.schemas import (
+    Bumpers,
+    Header,
+    InitialPose,
+    LaserScan,
+    PoseEstimate,
+    PoseStatus,
+    WheelOdometry,
+)
 from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
 from sextant.services.estimator import factors as fx
@@ -124,6 +132,11 @@ class EstimatorConfig:
     ranges to a centimetre or two. Dev seeds 7, 8 (quick eval): mean 13.2 -> 9.0 and 16.6 -> 10.1 mm,
     p95 23.4 -> 17.2 and 35.7 -> 31.0 mm. Off: bearings only, as the seed (§4.2.2) did."""
 
+    footprint_icp: bool = True
+    """A pillar's ICP position beyond ``features.FOOTPRINT_ICP_MIN_RANGE_M`` is refined on each beam's
+    expected first return from its footprint (``FeatureExtractor._footprint_refined``): the flat-surface
+    beam-width model put pillars 10-20 m away ~5 mm near (dev seed 13, at the true pose with the true
+    CAD shifts and laser bias: -5.5 +- 10.5 mm -> 0.0 +- 6.1 mm)."""
     far_ranges_bias: bool = True
     """Far-pillar ranges inform the range-bias variable (True) or only use its estimate (False).
 
@@ -136,6 +149,13 @@ class EstimatorConfig:
     the entities in view is the same on every scan, so their repeated views do not shrink it."""
     map_memory_s: float = 10.0
     """Entities seen within this long fix the pose together (``MapErrorFloor``), each once."""
+    bumper_slip: bool = True
+    """While a bumper touches something the wheels may turn without the robot moving (pushing against
+    a pillar, turning with a corner caught): the odometry of those steps says nothing for sure. Each
+    step in contact gets its own size as uncertainty, grown as a slip that repeats on every step
+    (step k of a contact: (2k - 1) delta^2, so k steps sum to (k delta)^2), not one that averages out.
+    Dev seed 12 (quick eval): caught on a pillar for 100 s, odometry turned 100 deg that the robot
+    never turned, nothing in view: published sigma 8 mm at a 5.5 m error without this."""
 
     @property
     def odometry(self) -> fx.DiffDriveOdometryNoise:
@@ -187,6 +207,7 @@ class EstimatorConfig:
             cad_shift_variables=self.cad_shift_variables,
             range_bias_variable=self.range_bias,
             far_pillar_ranges=self.far_pillar_ranges,
+            footprint_icp=self.footprint_icp,
         )
 
 
@@ -203,8 +224,13 @@ class ScanReport:
 class PoseGraph:
     """The fixed-lag smoother and the bookkeeping of keys and stamps.
 
-    Poses older than the lag are marginalised. The laser's range bias ``C(0)`` is re-stamped on every
-    update, so it is never marginalised and keeps what every scan so far said about the device. Each
+    Poses older than the lag are marginalised. The laser's range bias is a random walk
+    (``fx.RANGE_BIAS_WALK_M_PER_SQRT_S``): every ``fx.RANGE_BIAS_REKEY_S`` a new variable ``C(k+1)``
+    takes over from ``C(k)`` through a between-factor of that process noise, and the old one is
+    marginalised with the poses of its time. Its information is bounded so: one variable kept for the
+    whole run collected every scan's, which repeats the same CAD errors of the same walls and pillars,
+    and grew confident (sigma < 1 mm) of a value the map's errors had pulled (14 mm off, session 4).
+    The walk bounds the information; it does not yet make the sigma honest (``fx`` notes). Each
     map entity's CAD shift ``S(i)`` is re-stamped while the entity was seen within
     ``landmark_memory_s``; after that the smoother marginalises it, and the entity seen again gets a
     fresh variable. ``findUnusedFactorSlots`` lets iSAM2 reuse the slots of marginalised factors.
@@ -225,6 +251,8 @@ class PoseGraph:
         self.bias = np.zeros(3)
         self.bias_key: int | None = self.BIAS if range_bias else None
         self._bias_inserted = False
+        self._bias_since_s = 0.0  # when the current bias key took over
+        self._bias_keys = 1
         self._shifts: dict[int, list] = {}  # entity -> [key, last seen s, last stamped s]
         self._next_shift = 0
         self._new = gtsam.Values()
@@ -249,6 +277,18 @@ class PoseGraph:
         entry[1] = t
         return entry[0]
 
+    def _rekey_bias(self, t: float, values: gtsam.Values, factors: gtsam.NonlinearFactorGraph) -> None:
+        """A new range-bias variable from now on, tied to the last by the random walk since it took over
+        (this update's measurements are already on the last one, which stays until marginalised)."""
+        assert self.bias_key is not None
+        new = C(self._bias_keys)
+        self._bias_keys += 1
+        sigma_m = fx.RANGE_BIAS_WALK_M_PER_SQRT_S * math.sqrt(t - self._bias_since_s)
+        values.insert(new, self.bias)
+        walk = gtsam.noiseModel.Isotropic.Sigma(3, sigma_m)
+        factors.add(gtsam.BetweenFactorVector(self.bias_key, new, np.zeros(3), walk))
+        self.bias_key, self._bias_since_s = new, t
+
     def shift(self, entity: int, t: float) -> np.ndarray:
         """The current estimate of an entity's CAD shift (zero when it has no live variable)."""
         entry = self._shifts.get(entity)
@@ -270,8 +310,10 @@ class PoseGraph:
             if not self._bias_inserted:
                 values.insert(self.BIAS, self.bias)
                 factors.add(gtsam.PriorFactorVector(self.BIAS, np.zeros(3), fx.RANGE_BIAS_NOISE))
-                self._bias_inserted = True
-            stamps.insert((self.BIAS, t))
+                self._bias_inserted, self._bias_since_s = True, t
+            elif t - self._bias_since_s >= fx.RANGE_BIAS_REKEY_S:
+                self._rekey_bias(t, values, factors)
+            stamps.insert((self.bias_key, t))
         for entity, entry in list(self._shifts.items()):
             if t - entry[1] <= self.memory_s and t - entry[2] <= 0.8 * self.lag_s:
                 entry[2] = t
@@ -281,7 +323,7 @@ class PoseGraph:
         self.smoother.update(factors, values, stamps)
         pose = self.smoother.calculateEstimatePose2(X(self.key))
         if self.bias_key is not None:
-            self.bias = np.asarray(self.smoother.calculateEstimateVector(self.BIAS))
+            self.bias = np.asarray(self.smoother.calculateEstimateVector(self.bias_key))
         return pose, np.asarray(self.smoother.marginalCovariance(X(self.key)))
 
 
@@ -308,6 +350,8 @@ class EstimatorCore:
         self._map_cov = np.zeros((3, 3))  # the map's share of the pose covariance (body frame)
         self._floor = MapErrorFloor(self.config.map_memory_s)
         self._seq = 0
+        self._contact_ns: int | None = None  # the latest bumper contact
+        self._contact_steps = 0  # scan steps of the current contact
         self._stamp_ns = 0
         self.reports: list[ScanReport] = []
         self.scans_processed = 0
@@ -322,6 +366,7 @@ class EstimatorCore:
             st.robot_key(self.robot, "odom"): WheelOdometry,
             st.robot_key(self.robot, "scan"): LaserScan,
             st.robot_key(self.robot, "initial_pose"): InitialPose,
+            st.robot_key(self.robot, "bumpers"): Bumpers,
         }
 
     def handle(self, key: str, msg: Message) -> list[Output]:
@@ -338,6 +383,8 @@ class EstimatorCore:
             self._process_pending()
             pose = self.current_pose(int(msg.header.stamp_ns))
             return [Output("pose", pose)] if pose is not None else []
+        if isinstance(msg, Bumpers) and (any(msg.front) or any(msg.rear)):
+            self._contact_ns = int(msg.header.stamp_ns)
         return []
 
     # --- initialisation
@@ -450,7 +497,9 @@ class EstimatorCore:
         assert self._graph is not None and self._last is not None
         _, odom_prev, pose_prev, cov_prev = self._last
         delta = relative_poses(odom_prev, odom_now[None])[0]
-        step_cov = self.config.odometry_cov(delta)
+        in_contact = self._in_contact(self._last[0])
+        self._contact_steps = self._contact_steps + 1 if in_contact else 0
+        step_cov = self._odometry_cov(delta, self._contact_steps)
         self._graph.key += 1
         k = self._graph.key
         noise = gtsam.noiseModel.Gaussian.Covariance(step_cov)
@@ -513,7 +562,9 @@ class EstimatorCore:
         delta = relative_poses(odom_scan, odom_now[None])[0]
         out = _compose(pose, delta)
         cov = cov + self._map_cov
-        cov_now = _propagate(cov, pose, delta) + _to_world(self.config.odometry_cov(delta), pose[2])
+        steps = self._contact_steps + 1 if self._in_contact(self._last[0]) else 0
+        step_cov = self._odometry_cov(delta, steps)
+        cov_now = _propagate(cov, pose, delta) + _to_world(step_cov, pose[2])
         self._seq += 1
         return PoseEstimate(
             header=Header(stamp_ns=stamp_ns, frame_id="map", robot=self.robot, seq=self._seq),
@@ -523,6 +574,18 @@ class EstimatorCore:
             covariance=cov_now.ravel().tolist(),
             status=self._status(stamp_ns, cov_now),
         )
+
+    def _in_contact(self, since_ns: int) -> bool:
+        """A bumper touched something since ``since_ns`` (``bumper_slip``)."""
+        return self.config.bumper_slip and self._contact_ns is not None and self._contact_ns >= since_ns
+
+    def _odometry_cov(self, delta: np.ndarray, contact_steps: int) -> np.ndarray:
+        """The odometry step's covariance; the ``contact_steps``-th step of a bumper contact is
+        uncertain by its own size, as a slip repeated on every step (``bumper_slip``)."""
+        cov = self.config.odometry_cov(delta)
+        if contact_steps > 0:
+            cov = cov + (2 * contact_steps - 1) * np.diag(np.square(delta))
+        return cov
 
     def _status(self, stamp_ns: int, cov: np.ndarray) -> int:
         sigma = math.sqrt(max(np.linalg.eigvalsh(cov[:2, :2]).max(), 0.0))

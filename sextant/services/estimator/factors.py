@@ -36,6 +36,15 @@ RANGE_BIAS_RESIDUAL_SIGMA_M = 0.004
 # The bias variable's prior: the LMS 291's systematic error, offset and angle-dependent amplitude.
 RANGE_BIAS_PRIOR_SIGMAS_M = np.array([0.02, 0.012, 0.012])
 RANGE_BIAS_NOISE = gtsam.noiseModel.Diagonal.Sigmas(RANGE_BIAS_PRIOR_SIGMAS_M)
+# The bias variable is a random walk of this process noise (a device's range error drifts with its
+# temperature; and a variable kept for hours must not pile up the same CAD errors seen scan after
+# scan as if each view were new), re-keyed every RANGE_BIAS_REKEY_S. 0.1 mm per sqrt(s) is 6 mm in an
+# hour of seeing nothing; on the benchmark's lane loop (information ~0.01 mm^-2/s on the offset) its
+# memory is ~100 s. Measured against one variable for the whole run: the same pose error on the loop
+# (9.1 against 9.3 mm at 0.5 h) and on dev seeds 7, 8 (7.44 against 7.44 mm), but the offset no
+# nearer the device's (4 mm off at 0.8 mm sigma, against 0.7 mm off at 0.23 mm).
+RANGE_BIAS_WALK_M_PER_SQRT_S = 1e-4
+RANGE_BIAS_REKEY_S = 1.0
 # Each map entity's CAD shift (a wall feature, a pillar) is a graph variable with this prior: the same
 # error on every scan of it, so seeing one pillar a thousand times does not pin the pose to its error.
 CAD_SHIFT_NOISE = gtsam.noiseModel.Isotropic.Sigma(2, MAP_SIGMA_M)

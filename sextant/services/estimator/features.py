@@ -7,7 +7,9 @@ Association starts from the predicted pose and a gate that grows with its uncert
   Walls seen only obliquely give nothing: through the lever arm their biased direction would move the
   robot along them.
 - Pillars (§4.2.2): the parts facing the laser are selected, the points associated by ICP, moved by
-  the beam-width model onto the part they hit, and ICP runs again. With at least 5 points the pillar's
+  the beam-width model onto the part they hit, and ICP runs again; beyond 8 m (``footprint_icp``)
+  the position is then fitted to each beam's expected first return, where a footprint straddles a
+  corner or a recess that the flat-surface model does not see. With at least 5 points the pillar's
   position relative to the robot is measured, its information the sum of n n^T over matched points
   (precise across the faces seen, loose along them); with fewer, the mean bearing and
   (``far_pillar_ranges``) the range: each beam's expected first return (the nearest hit of the rays
@@ -43,6 +45,9 @@ SAMPLE_STEP_M = 0.02  # pillar outlines are sampled this finely for ICP
 POINT_SIGMA_M = 0.0105  # LMS 291: 10 mm noise, 10 mm quantisation
 STICK_RADIUS_M = 0.015
 FAR_RANGE_FLOOR_M = 0.01  # a far pillar's range: what the beam-width model leaves (reads ~1 cm short)
+FOOTPRINT_RADIAL_PRIOR_M = 0.05  # ICP's radial position, as a loose prior for the footprint fit
+FOOTPRINT_ITERATIONS = 3
+FOOTPRINT_ICP_MIN_RANGE_M = 8.0  # nearer, footprints are a few cm: the flat-surface model is enough
 EDGE_CLEARANCE_M = 0.5  # a beam beside a far pillar that reads nearer than this behind it hides an edge
 
 
@@ -70,6 +75,7 @@ class FeatureConfig:
     min_range_points: int = 2
     footprint_rays: int = 5  # rays across a beam's width that sample where its first return comes from
     refine_across: bool = True  # a far pillar's ranges also say where across the line of sight it is
+    footprint_icp: bool = True  # a pillar's ICP position refined on each beam's expected first return
 
 
 @dataclass(frozen=True)
@@ -363,6 +369,9 @@ class FeatureExtractor:
             if res is not None and res.inliers.sum() >= cfg.min_icp_points:
                 if cfg.beam_width_model and pillar.compensable:
                     res = self._compensated_icp(near, beams, q, n, res)
+                far = float(np.linalg.norm(centre_r - origin)) > FOOTPRINT_ICP_MIN_RANGE_M
+                if res is not None and cfg.footprint_icp and far:
+                    res = self._footprint_refined(k, near, beams, q, n, res, centre_r - origin)
                 if res is not None and res.inliers.sum() >= cfg.min_icp_points:
                     return self._pillar_point(k, res, centre_r, origin, beams.half_width_rad), near[
                         res.inliers
@@ -455,6 +464,54 @@ class FeatureExtractor:
         return icp_translation(
             pts, q, n, cfg.icp_gate_m, cfg.icp_gate_m, cfg.icp_iterations, start=first.offset_m
         )
+
+    def _footprint_refined(
+        self,
+        k: int,
+        near: np.ndarray,
+        beams: Beams,
+        q: np.ndarray,
+        n: np.ndarray,
+        res: IcpResult,
+        sight: np.ndarray,
+    ) -> IcpResult | None:
+        """ICP's offset moved so that each inlier's range is its beam's expected first return.
+
+        The beam-width model places each point on the part of the outline it was matched to, as if
+        that part were flat across the footprint. Where a footprint straddles a corner, a recess or a
+        rounded edge (10-20 m away a footprint is 10-20 cm wide), the first return comes from the
+        nearest part, which that model does not see: the pillar came out ~5 mm near (noise-free
+        scene, perfect map, dev seed 7, 10-20 m). Here each beam's range is predicted from the
+        footprint sampled as the simulated and real laser answer (``_footprint_hits``) and the offset
+        is a Gauss-Newton fit of those ranges, with ICP's position as a prior across the line of
+        sight (to a footprint, which is what the ranges say least about).
+        """
+        cfg, pillar = self.config, self.model.pillars[k]
+        rough = cfg.beam_width_model and pillar.compensable
+        rays = _footprint_offsets(beams.half_width_rad if rough else 0.0, cfg.footprint_rays)
+        idx = near[res.inliers]
+        o, a, measured = beams.origin_m[idx], beams.angle_rad[idx], beams.range_m[idx]
+        r = max(float(np.linalg.norm(sight)), 1e-9)
+        u = sight / r
+        t = np.array([-u[1], u[0]])
+        across_sigma = max(r * beams.half_width_rad, POINT_SIGMA_M)
+        prior_info = np.outer(t, t) / across_sigma**2 + np.outer(u, u) / FOOTPRINT_RADIAL_PRIOR_M**2
+        d0 = res.offset_m
+        d = d0.copy()
+        for _ in range(FOOTPRINT_ITERATIONS):
+            pred, normal_dot, J = _footprint_hits(q + d, n, o, a, rays)
+            e = measured - pred
+            ok = np.isfinite(pred) & (normal_dot < -0.1)
+            ok[ok] &= np.abs(e[ok]) < cfg.icp_gate_m
+            if ok.sum() < cfg.min_icp_points:
+                return None
+            A = J[ok].T @ J[ok] / POINT_SIGMA_M**2 + prior_info
+            g = J[ok].T @ e[ok] / POINT_SIGMA_M**2 - prior_info @ (d - d0)
+            step = np.linalg.solve(A, g)
+            d = d + step
+            if np.linalg.norm(step) < 2e-4:
+                break
+        return dataclasses.replace(res, offset_m=d)
 
     def _pillar_point(
         self, k: int, res: IcpResult, centre_r: np.ndarray, origin: np.ndarray, half_width_rad: float
@@ -706,6 +763,39 @@ def _footprint_ranges(
     else:
         off = off - offsets_rad[0]
     return np.where(np.abs(off) <= tol, d, np.inf).min(axis=-1)
+
+
+def _footprint_hits(
+    samples: np.ndarray,
+    normals: np.ndarray,
+    origin_m: np.ndarray,
+    angle_rad: np.ndarray,
+    offsets_rad: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per beam: the range of its first return from an outline (inf: a miss), n . u of the outline's
+    normal n there and the ray u that hit it, and d range / d (outline shift) = n / (n . u).
+
+    As ``_footprint_ranges`` (the nearest hit of the rays sampling the footprint), but each ray's
+    range is where it meets the plane of the sample it passes (within half a sample spacing), not
+    the sample's distance: near the laser a sample's tolerance spans several rays, and the nearest
+    sample in it would read the whole cone's nearest point.
+    """
+    rel = samples[None, :, :] - origin_m[:, None, :]  # (beams, samples, 2)
+    ray_dir = angle_rad[:, None] + offsets_rad[None, :]  # (beams, rays)
+    u = np.stack([np.cos(ray_dir), np.sin(ray_dir)], axis=-1)  # (beams, rays, 2)
+    along = np.einsum("bsk,brk->brs", rel, u)
+    lateral = np.abs(np.einsum("bsk,brk->brs", rel, np.stack([-u[..., 1], u[..., 0]], axis=-1)))
+    nu = np.einsum("sk,brk->brs", normals, u)  # facing the ray: negative
+    plane = np.einsum("bsk,sk->bs", rel, normals)[:, None, :] / np.where(nu < -1e-6, nu, -1e-6)
+    valid = (lateral <= 0.6 * SAMPLE_STEP_M) & (nu < -1e-6) & (along > 0.0)
+    valid &= np.abs(plane - along) < SAMPLE_STEP_M  # the plane of a sample only near the sample
+    dist = np.where(valid, plane, np.inf).reshape(len(angle_rad), -1)  # (beams, rays * samples)
+    rows = np.arange(dist.shape[0])
+    best = dist.argmin(axis=1)
+    ray, j = np.divmod(best, samples.shape[0])
+    nu_best = nu[rows, ray, j]
+    J = normals[j] / np.where(np.abs(nu_best) > 1e-6, nu_best, -1e-6)[:, None]
+    return dist[rows, best], nu_best, J
 
 
 def _expected_ranges(
