@@ -25,6 +25,7 @@ import logging
 import math
 import tempfile
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,8 +53,10 @@ from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
 from sextant.services.estimator.mapmodel import MapModel
 from sextant.services.mission.core import COMMAND_STREAM, MissionConfig, MissionCore, Phase
 from sextant.services.mission.mapcheck import MapCheckConfig, MapSurfaces
-from sextant.services.mission.marking import run_up
+from sextant.services.mission.marking import K95, run_up
 from sextant.services.mission.plan import plan, route_length_m
+from sextant.services.mission.visibility import MapView
+from sextant.world.geometry import Pose2
 from sextant.world.map import read_dxf
 from sextant.world.mission import MissionPoint, first_coords, read_mission, text_directions
 
@@ -180,6 +183,118 @@ class EstimatorPose:
         return [o.msg for o in outputs if o.stream == "pose"]  # type: ignore[misc]
 
 
+class GateDiagnostics:
+    """Eval-side record of every refusal and every mark (``--events``): where, which way, what the
+    estimator said, how wrong it *truly* was then, and what the map says the laser had in view.
+
+    It reads the truth, so it lives here, in the evaluator; the mission only calls ``listener``."""
+
+    def __init__(self, venue: Path, path: Path, config: MissionConfig | None = None) -> None:
+        """``path``: the JSON lines file, written as the run goes (marks get their error at the end)."""
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text("")
+        self.view = MapView(read_dxf(venue / "map.dxf"))
+        cfg = config or MissionConfig()
+        self.mount = Pose2(cfg.laser_x_m, cfg.laser_y_m, cfg.laser_yaw_rad)
+        self.truths: deque[tuple[int, float, float, float]] = deque(maxlen=200)
+        self.events: list[dict[str, Any]] = []
+        self.core: MissionCore | None = None
+        self.estimator: EstimatorCore | None = None
+
+    def attach(self, core: MissionCore, poses: PoseSource) -> None:
+        self.core = core
+        core.listener = self
+        if isinstance(poses, EstimatorPose):
+            self.estimator = poses.core
+            poses.core.keep_reports = True
+
+    def add_truth(self, msg: GroundTruthPose) -> None:
+        self.truths.append((msg.header.stamp_ns, msg.x_m, msg.y_m, msg.yaw_rad))
+
+    def _truth_at(self, stamp_ns: int) -> Pose2 | None:
+        if not self.truths:
+            return None
+        best = min(self.truths, key=lambda t: abs(t[0] - stamp_ns))
+        return Pose2(best[1], best[2], best[3]) if abs(best[0] - stamp_ns) < NS // 10 else None
+
+    def __call__(self, kind: str, att: Any, reason: str) -> None:
+        core = self.core
+        assert core is not None
+        point = core.points[att.index]
+        event: dict[str, Any] = {
+            "event": kind,
+            "t_s": round(core.now_ns / NS - 1_700_000_000, 2),
+            "point": point.id,
+            "xy": [round(point.x_m, 3), round(point.y_m, 3)],
+            "yaw_deg": round(math.degrees(att.yaw_rad), 1),
+            "attempt": att.number,
+            "phase": core.phase.value,
+            "reason": reason,
+        }
+        u = np.array([math.cos(att.yaw_rad), math.sin(att.yaw_rad)])
+        v = np.array([-u[1], u[0]])
+        truth = self._truth_at(core.now_ns)
+        if truth is not None and core.pose is not None:
+            e = np.array([core.pose.x_m - truth.x_m, core.pose.y_m - truth.y_m])
+            event["true_error_mm"] = round(float(np.hypot(*e)) * 1e3, 1)
+            event["true_error_along_across_mm"] = [round(float(e @ u) * 1e3, 1), round(float(e @ v) * 1e3, 1)]
+        est = core._estimate
+        if est is not None and len(est.covariance) == 9:
+            cov = np.asarray(est.covariance, float).reshape(3, 3)[:2, :2]
+            values = np.linalg.eigvalsh(cov)
+            event["sigma_mm"] = round(math.sqrt(max(values[-1], 0.0)) * 1e3, 2)
+            event["sigma_min_mm"] = round(math.sqrt(max(values[0], 0.0)) * 1e3, 2)
+            event["radius95_mm"] = round(K95 * event["sigma_mm"], 1)
+            event["sigma_along_across_mm"] = [
+                round(math.sqrt(max(float(u @ cov @ u), 0.0)) * 1e3, 2),
+                round(math.sqrt(max(float(v @ cov @ v), 0.0)) * 1e3, 2),
+            ]
+            event["status"] = PoseStatus.Name(est.status)
+            t_est = self._truth_at(est.header.stamp_ns)
+            if t_est is not None:
+                e = np.array([est.x_m - t_est.x_m, est.y_m - t_est.y_m])
+                event["estimate_error_mm"] = round(float(np.hypot(*e)) * 1e3, 1)
+                event["mahalanobis2"] = round(float(e @ np.linalg.solve(cov, e)), 2)
+        if self.estimator is not None:
+            mc = self.estimator._map_cov[:2, :2]
+            floor = math.sqrt(max(float(np.linalg.eigvalsh(mc)[-1]), 0.0))
+            event["map_floor_sigma_mm"] = round(floor * 1e3, 2)
+            recent = self.estimator.reports[-50:]
+            self.estimator.reports = recent
+            kinds: dict[str, int] = {}
+            for r in recent[-20:]:
+                for k, n in r.kinds.items():
+                    kinds[k] = kinds.get(k, 0) + n
+            event["estimator_kinds_2s"] = kinds
+            event["estimator_rejected_2s"] = sum(r.rejected for r in recent[-20:])
+        if truth is not None:
+            laser = truth.compose(self.mount)
+            here = self.view.view([laser])
+            run = att.run
+            a, b = np.array(run.start_m), np.array(run.point_m)
+            line = [Pose2(*(a + f * (b - a)), run.yaw_rad).compose(self.mount) for f in (0.0, 0.5, 1.0)]
+            ahead = self.view.view(line)
+            back = self.view.view([Pose2(p.x_m, p.y_m, p.yaw_rad + math.pi) for p in line])
+            event["view_here"] = here.summary()
+            event["view_runup"] = ahead.summary()
+            event["predicted_sigma_mm"] = {
+                "runup": round(ahead.sigma_m * 1e3, 2),
+                "opposite": round(back.sigma_m * 1e3, 2),
+            }
+        self.events.append(event)
+        with self.path.open("a") as out:
+            out.write(json.dumps(event) + "\n")
+
+    def finish(self, run: MarkingRun) -> None:
+        """Each mark's true error (the printed mark arrives after the event), and the file again."""
+        errors = mark_errors_m(run)
+        for e in self.events:
+            if e["event"] == "mark" and e["point"] in errors:
+                e["mark_error_mm"] = round(math.hypot(*errors[e["point"]]) * 1e3, 1)
+        self.path.write_text("".join(json.dumps(e) + "\n" for e in self.events))
+
+
 @dataclass
 class MarkingRun:
     points: list[MissionPoint]
@@ -215,19 +330,25 @@ def run_mission(
     time_limit_s: float = 3600.0,
     robot: str = "r1",
     map_check: bool = True,
+    diagnostics: GateDiagnostics | None = None,
+    map_view: bool = True,
 ) -> MarkingRun:
     """Run the mission core against the simulated robot in lock-step until done or ``time_limit_s``.
 
     ``poses`` defaults to the labelled noisy truth (3 mm); ``start`` to :func:`operator_start`;
-    ``map_check``: the mission checks each mark's scan against the venue's ``map.dxf``."""
+    ``map_check``: the mission checks each mark's scan against the venue's ``map.dxf``;
+    ``map_view``: the mission predicts from it what the laser will see on each approach."""
     t0 = 1_700_000_000 * NS
     start = start or operator_start(points, config)
     sim = SimRobot(SimConfig(venue=venue, start=start, seed=seed), robot, t0)
     cfg = config or MissionConfig()
-    surfaces = MapSurfaces(read_dxf(venue / "map.dxf"), cfg.map_check.sample_m) if map_check else None
-    core = MissionCore(robot, cfg, points, "eval", surfaces)
+    given = read_dxf(venue / "map.dxf")
+    surfaces = MapSurfaces(given, cfg.map_check.sample_m) if map_check else None
+    core = MissionCore(robot, cfg, points, "eval", surfaces, MapView(given) if map_view else None)
     poses = poses or NoisyTruthPose(robot, seed=seed + 7)
     run = MarkingRun(points, pose_label=poses.label, core=core)
+    if diagnostics is not None:
+        diagnostics.attach(core, poses)
     start_cmd = MissionCommand(state=MissionState.MISSION_STATE_RUNNING)
     _dispatch(core.handle(f"sx/{robot}/{COMMAND_STREAM}", start_cmd), sim, run)
     last_xy, t = None, t0
@@ -238,6 +359,8 @@ def run_mission(
                 xy = (msg.x_m, msg.y_m)  # type: ignore[attr-defined]
                 run.route_m += math.dist(xy, last_xy) if last_xy else 0.0
                 last_xy = xy
+                if diagnostics is not None:
+                    diagnostics.add_truth(msg)  # type: ignore[arg-type]
             elif stream == "truth_mark":
                 run.truth_marks.append(msg)  # type: ignore[arg-type]
             else:
@@ -356,6 +479,7 @@ def metrics(run: MarkingRun) -> dict[str, Any]:
         "finished": run.finished,
         "marks": _marks(run, errors),
         "retries_by_reason": dict(sorted(run.core.retries.items())) if run.core else {},
+        "opposite_first": run.core.opposite_first if run.core else 0,
         "time_by_activity_s": dict(sorted(run.core.time_s.items())) if run.core else {},
         "odometry_m_by_activity": dict(sorted(run.core.route_m.items())) if run.core else {},
     }
@@ -422,6 +546,8 @@ def verdicts(figures: dict[str, Any], full: bool) -> dict[str, str]:
         value = figures.get(key)
         if key == "mission_time_s" and not full:
             out[key] = "n/a (the target is for the whole fair)"
+        elif key == "mission_time_s" and figures.get("finished") is False:
+            out[key] = f"MISSED (not finished within the time limit, {value:.4g} s)"
         elif value is None:
             out[key] = "missed (no value)"
         else:
@@ -462,8 +588,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default="on",
         help="the mission checks each mark's scan against map.dxf (refuses when they disagree)",
     )
+    parser.add_argument(
+        "--approach",
+        choices=["map", "memory", "text"],
+        default="text",
+        help="each point's first direction: chosen from the map's predicted view and the gate's answers "
+        "nearby (map), from the answers only (memory), or always the text's (text: the seed's rule, default)",
+    )
+    parser.add_argument(
+        "--look-localised",
+        choices=["on", "off"],
+        default="on",
+        help="look around also when the estimator says localised and only the gate's radius is over "
+        "(on, the default; off: fail over to the opposite direction after gate_wait_s)",
+    )
     parser.add_argument("--time-limit-h", type=float, default=5.0, help="simulated hours per seed")
     parser.add_argument("--json", type=Path, required=True, help="write the metrics here (plots beside)")
+    parser.add_argument(
+        "--events",
+        type=Path,
+        help="every refusal and mark, with the true error and the map's predicted view (JSON lines)",
+    )
 
 
 def _seeds(text: str) -> list[int]:
@@ -520,15 +665,29 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
         poses = EstimatorPose("r1", venue, start, 1_700_000_000 * NS, seed)
     else:
         poses = NoisyTruthPose("r1", args.sigma_mm / 1e3, seed=seed + 7)
-    return run_mission(
+    diagnostics = None
+    if args.events:
+        diagnostics = GateDiagnostics(
+            venue, args.events.with_name(f"{args.events.stem}-{seed}{args.events.suffix}")
+        )
+    config = MissionConfig()
+    config.approach = dataclasses.replace(config.approach, enabled=args.approach != "text")
+    config.look_localised = args.look_localised == "on"
+    one = run_mission(
         venue,
         points,
+        config=config,
+        map_view=args.approach == "map",
         start=start,
         seed=seed,
         poses=poses,
         time_limit_s=args.time_limit_h * 3600,
         map_check=args.map_check == "on",
+        diagnostics=diagnostics,
     )
+    if diagnostics is not None:
+        diagnostics.finish(one)
+    return one
 
 
 def _plots(json_path: Path, runs: list[MarkingRun]) -> None:
@@ -557,6 +716,8 @@ def _conditions(
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
         "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
         "mission": dataclasses.asdict(MissionConfig()),
+        "approach": args.approach,
+        "look_localised": args.look_localised,
         "map_check": dataclasses.asdict(MapCheckConfig()) if args.map_check == "on" else "off",
         "git_commit": git_commit(),
         "wall_clock_s": wall_s,

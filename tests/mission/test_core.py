@@ -176,7 +176,7 @@ def test_an_estimate_that_never_settles_fails_the_point_after_both_directions():
 
 
 def test_an_estimate_that_does_not_settle_standing_makes_the_robot_look_around():
-    config = MissionConfig(settle_still_s=4.0, settle_timeout_s=60.0)
+    config = MissionConfig(settle_still_s=4.0, settle_timeout_s=60.0, look_localised=True)
     core = MissionCore(R, config, _points(), "job")
     feed = Feed(core, *RUNUP_START)
     feed.variance = 0.02**2
@@ -235,3 +235,28 @@ def test_settling_allows_for_odometry_error_while_driving_only():
     assert "still moving" in watch.reason
     assert watch.settled(t0 + NS, here, travelled_m=0.45)  # 0.45 m driven: within 3 + 4.5 mm
     assert not watch.settled(t0 + NS, here, travelled_m=0.02)  # 3.2 mm allowed
+
+
+def test_localised_but_over_the_gate_it_fails_over_instead_of_looking_around():
+    """(look_localised off) The radius is the map's share (the entities in view): a look lends it the entities
+    behind for the estimator's memory, which age out on the run-up. Before the run's first mark
+    (the estimate converging from the click) it still looks."""
+    config = MissionConfig(settle_still_s=2.0, gate_wait_s=6.0, settle_timeout_s=30.0, look_localised=False)
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2  # localised, 49 mm at 95 %
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    feed.cycle(20 + int(2.5 * 20))
+    assert core.phase == Phase.LOOK  # no mark yet in this run
+
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    core._marked_this_run = 1  # as after the run's first mark
+    feed.cycle(20 + int(3.0 * 20))
+    assert core.phase == Phase.SETTLE and core._attempt is not None and core._attempt.number == 1
+    assert all(c.angular_radps == 0.0 for c in _streams(feed.cycle(20), "cmd_vel"))  # standing
+    feed.cycle(int(3.0 * 20))
+    assert core._attempt is not None and core._attempt.number == 2  # the opposite direction
+    assert core.retries == {"not settled": 1}

@@ -14,7 +14,7 @@ import pytest
 
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
-from sextant.eval.marking import NoisyTruthPose, mark_errors_m, metrics, run_mission
+from sextant.eval.marking import NoisyTruthPose, mark_errors_m, metrics, run_mission, verdicts
 from sextant.services.mission.core import MissionConfig
 from sextant.world.mission import first_coords, read_mission
 
@@ -115,3 +115,11 @@ def test_a_wrong_but_localised_estimate_prints_nothing_where_the_laser_disagrees
     honest = run_mission(hall, points, seed=6, poses=NoisyTruthPose("r1", seed=9), time_limit_s=600)
     assert metrics(honest)["points_marked"] == 2  # and a right estimate passes the check
     assert honest.core is not None and "map check" not in honest.core.retries
+
+
+def test_a_fair_cut_by_the_time_limit_misses_the_time_target():
+    """The mission time of an unfinished run is the limit, not a time the fair was marked in."""
+    cut = verdicts({"mission_time_s": 10800.0, "finished": False}, full=True)["mission_time_s"]
+    assert cut.startswith("MISSED") and "not finished" in cut
+    done = verdicts({"mission_time_s": 9000.0, "finished": True}, full=True)["mission_time_s"]
+    assert done.startswith("met")

@@ -200,6 +200,10 @@ class DemoWatcher:
         self.progress: dict[str, tuple[int, int, int]] = {}
         """Per robot: (points marked, failed, total) as its mission last reported them."""
         self.healthy: dict[str, float] = {}
+        self.current: set[str] = set()
+        """Robots whose mission has loaded its job in this run: until then their mission records
+        are an earlier run's tail (its robot outbox delivers what the base had not acknowledged
+        when that demo stopped, e.g. its final "stopped" with that run's counts)."""
         self.done = threading.Event()
         self.localised = threading.Event()
         self.posed = threading.Event()
@@ -240,6 +244,11 @@ class DemoWatcher:
         with self._lock:
             self.records[kind] = self.records.get(kind, 0) + 1
         robot = msg.header.robot if hasattr(msg, "header") else "?"  # type: ignore[attr-defined]
+        if isinstance(msg, MissionStatus) and msg.message == "loaded":
+            self.current.add(robot)
+        if isinstance(msg, MarkResult | MissionStatus) and robot not in self.current:
+            log.info("earlier run's record %s, delivered now: not this run's progress", key)
+            return
         if isinstance(msg, MarkResult):
             done, failed, total = self.progress.get(robot, (0, 0, 0))
             done, failed = done + msg.marked, failed + (not msg.marked)

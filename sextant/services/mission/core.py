@@ -16,7 +16,13 @@ the operator's first click, after localisation was lost, and in poorly seen plac
 teaches the estimator nothing new (one view of the same walls; with a 180 degree laser facing away
 from a corner the uncertainty even grows), turning does: after ``settle_still_s`` the robot *looks
 around*, one full turn in place, aligns again and waits once more. The whole wait is bounded by
-``settle_timeout_s``, after which the attempt fails with the gate's reason.
+``settle_timeout_s``, after which the attempt fails with the gate's reason. When the estimator says
+localised and only the gate's radius is over, the radius is the map's share of the covariance (the
+entities in view): a look lends it the entities behind for the estimator's memory, which age out
+on the run-up, so then (after the run's first mark) the robot does not look but fails over after
+``gate_wait_s`` (``look_localised``). Which direction is tried first is the
+:class:`~sextant.services.mission.approach.ApproachChooser`'s choice (the gate's answers nearby and
+the map's predicted view).
 
 An attempt fails over to the opposite direction (§5.4.3) when the pose is not good enough or the
 run-up is blocked; the second failure fails the point with its reason, except that a point failed
@@ -34,6 +40,7 @@ import bisect
 import itertools
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 
@@ -57,6 +64,7 @@ from sextant.schemas import (
 )
 from sextant.services.bus.core import Output
 from sextant.services.mission import alerts
+from sextant.services.mission.approach import ApproachChooser, ApproachConfig
 from sextant.services.mission.grid import GridConfig, OccupancyGrid
 from sextant.services.mission.mapcheck import MapCheckConfig, MapFit, MapSurfaces, fit_scan, scan_points
 from sextant.services.mission.marking import (
@@ -71,6 +79,7 @@ from sextant.services.mission.marking import (
     text_length_m,
 )
 from sextant.services.mission.navigation import NavConfig, Navigator
+from sextant.services.mission.visibility import MapView
 from sextant.world.geometry import Pose2, wrap_angle
 from sextant.world.mission import MissionPoint, points_to_do, text_directions, with_result
 
@@ -117,6 +126,17 @@ class MissionConfig:
     """Standing this long without a settled estimate starts a look-around (0: never)."""
     settle_timeout_s: float = 30.0
     """The longest wait (standing and looking around) for a settled estimate at one run-up start."""
+    look_localised: bool = True
+    """Look around also when the estimator says localised and only the gate's radius is too large.
+    The radius is then the map's share of the covariance (the entities in view, each with its CAD
+    error); a look shows more of them, they stay in the estimator's memory for ~10 s and may age out
+    during the run-up (seed 1000, 150 points: 61 of 61 gate refusals came at the trigger). Off:
+    after ``gate_wait_s`` standing the attempt goes to the opposite direction instead (before the
+    run's first mark the robot still looks). Measured on seed 1000's full fair, first 5400 s: off
+    refused 58 % of second attempts against 32 % with the look, and marked 127 against 132: the
+    look's passes mark more points, so it stays on."""
+    gate_wait_s: float = 6.0
+    """Localised, standing, over the gate this long: fail over (with ``look_localised`` off)."""
     status_period_s: float = 5.0
     flying_start: bool = True
     """Lined up behind a run-up (as after the previous point's text2 on the same line), follow its
@@ -137,6 +157,7 @@ class MissionConfig:
     marking: MarkingConfig = field(default_factory=MarkingConfig)
     grid: GridConfig = field(default_factory=GridConfig)
     map_check: MapCheckConfig = field(default_factory=MapCheckConfig)
+    approach: ApproachConfig = field(default_factory=ApproachConfig)
 
     def validate(self) -> None:
         if self.progress_timeout_s <= 0 or self.arrive_m <= 0:
@@ -149,6 +170,8 @@ class MissionConfig:
             )
         if self.settle_still_s and self.settle_still_s <= self.settle_s:
             raise ValueError("settle_still_s: must be above settle_s (or 0: no look-around)")
+        if self.gate_wait_s <= self.settle_s:
+            raise ValueError("gate_wait_s: must be above settle_s")
         if not 0 < self.flying_settle_m <= self.marking.settle_m or self.approach_decel_mps2 <= 0:
             raise ValueError(
                 "flying_settle_m: must be within (0, marking.settle_m]; approach_decel_mps2: positive"
@@ -161,6 +184,7 @@ class MissionConfig:
         self.marking.validate()
         self.grid.validate()
         self.map_check.validate()
+        self.approach.validate()
 
 
 class Phase(StrEnum):
@@ -299,9 +323,12 @@ class MissionCore:
         points: list[MissionPoint] | None = None,
         mission_id: str = "",
         surfaces: MapSurfaces | None = None,
+        view: MapView | None = None,
     ) -> None:
         """``surfaces``: the map's walls and pillars the laser must agree with before a mark
-        (None: no such check, only the estimator's gate)."""
+        (None: no such check, only the estimator's gate); ``view``: the map's prediction of what
+        the laser will see, for choosing each point's first direction (None: the gate's answers
+        nearby only)."""
         config.validate()
         self.robot = robot
         self.surfaces = surfaces
@@ -312,6 +339,8 @@ class MissionCore:
         """Increments whenever :attr:`points` changes: the shell then rewrites the report."""
         self.phase = Phase.IDLE
         self.navigator = Navigator(config.nav)
+        mount = Pose2(config.laser_x_m, config.laser_y_m, config.laser_yaw_rad)
+        self.approach = ApproachChooser(config.approach, view, mount)
         self.grid = OccupancyGrid(config.grid)
         self.anchor = OdomAnchor()
         self.settle = SettleWatch(config.settle_s, config.settle_drift_m, config.settle_drift_per_m)
@@ -347,6 +376,14 @@ class MissionCore:
         """The latest scan's fit to the map (computed when a mark asks for it)."""
         self.retries: dict[str, int] = {}
         """Attempts given up, by the kind of reason (gate, map check, settling, the way)."""
+        self.opposite_first = 0
+        self._marked_this_run = 0
+        """Marks since the last start: before the first one the estimate may still be converging
+        from the operator's click, and a look-around helps it (see ``look_localised``)."""
+        """Points tried from the opposite direction first (:class:`ApproachChooser`)."""
+        self.listener: Callable[[str, Attempt, str], None] | None = None
+        """Told of every attempt given up (``"retry"``, the attempt, the reason) and every mark
+        (``"mark"``): an evaluation's diagnostics hook (nothing in the mission depends on it)."""
 
     # -- the Core contract -----------------------------------------------------------------------
 
@@ -422,6 +459,7 @@ class MissionCore:
         self.phase = Phase.GOTO
         self._attempt = None
         self._started_ns = self.now_ns
+        self._marked_this_run = 0
         self.latch.clear(alerts.MISSION_DONE)
         return [self._status("started"), *self._next_point()]
 
@@ -699,7 +737,9 @@ class MissionCore:
             self.phase = Phase.GOTO  # pushed off while turning
             return []
         err = float(wrap_angle(att.run.yaw_rad - pose.yaw_rad))
-        if abs(err) < self.config.align_tol_rad and abs(self.velocity[1]) < 0.05:
+        if abs(err) < self.config.align_tol_rad:
+            if abs(self.velocity[1]) >= 0.05:
+                return [self._stop_cmd()]  # within the tolerance: stop turning (not on past it)
             if not self._run_up_clear(att.run):
                 return [self._stop_cmd(), *self._retry("run-up blocked by an obstacle")]
             self.phase, att.still_from_ns = Phase.SETTLE, self.now_ns
@@ -722,7 +762,13 @@ class MissionCore:
                 why = fit.reason if fit is not None else self.settle.reason
                 reason = f"pose not settled in {cfg.settle_timeout_s:.0f} s: {why}"
                 return [self._stop_cmd(), *self._retry(reason, pose=True)]
-            if cfg.settle_still_s and self.now_ns - att.still_from_ns > cfg.settle_still_s * NS:
+            standing_ns = self.now_ns - att.still_from_ns
+            if not cfg.look_localised and self._marked_this_run and self._localised_over_gate():
+                if standing_ns > cfg.gate_wait_s * NS:
+                    reason = f"pose not settled in {cfg.gate_wait_s:.0f} s: {self.settle.reason}"
+                    return [self._stop_cmd(), *self._retry(reason, pose=True)]
+                return [self._stop_cmd()]
+            if cfg.settle_still_s and standing_ns > cfg.settle_still_s * NS:
                 assert self.pose is not None
                 self.phase, att.look_left_rad, att.look_yaw_rad = Phase.LOOK, 2 * math.pi, self.pose.yaw_rad
                 return self._look()
@@ -732,6 +778,14 @@ class MissionCore:
             return [self._stop_cmd(), *self._retry(gate.reason, pose=True)]
         self.phase = Phase.RUNUP
         return self._runup()
+
+    def _localised_over_gate(self) -> bool:
+        """The estimator says localised, but its covariance is over the gate (the view, not time)."""
+        est = self._estimate
+        if est is None or est.status != PoseStatus.POSE_STATUS_LOCALISED:
+            return False
+        gate = pose_gate(est, self.now_ns, self.config.marking)
+        return not gate.ok and math.isfinite(gate.radius_m)
 
     def _look(self) -> list[Output]:
         """One full turn in place: every wall and pillar around in view of the laser once."""
@@ -835,10 +889,17 @@ class MissionCore:
         if dirs is None and self.pose is not None:
             dirs = (math.atan2(point.y_m - self.pose.y_m, point.x_m - self.pose.x_m),) * 2
         yaw = dirs[0] if dirs else 0.0
+        yaw, why = self.approach.choose(
+            (point.x_m, point.y_m),
+            yaw,
+            lambda y: run_up((point.x_m, point.y_m), y, point.text1, self.config.marking),
+        )
         run = run_up((point.x_m, point.y_m), yaw, point.text1, self.config.marking)
         self._attempt = Attempt(index, yaw, 1, run, failures=list(self._deferred.get(index, [])))
         self._start_attempt()
-        return [self._status("")]
+        if why:
+            self.opposite_first += 1
+        return [self._status(f"point {point.id} from the opposite direction: {why}" if why else "")]
 
     def _start_attempt(self) -> None:
         self.phase = Phase.GOTO
@@ -858,8 +919,13 @@ class MissionCore:
         point failed for its pose only is first deferred by ``defer_points`` points, once."""
         att = self._attempt
         assert att is not None
+        if self.listener is not None:
+            self.listener("retry", att, reason)
         att.failures.append(reason)
         att.pose_failures += pose
+        if pose:
+            point = self.points[att.index]
+            self.approach.record((point.x_m, point.y_m), att.yaw_rad, False)
         kind = _retry_kind(reason)
         self.retries[kind] = self.retries.get(kind, 0) + 1
         n = self.config.defer_points
@@ -893,9 +959,13 @@ class MissionCore:
     def _mark_done(self, radius_m: float) -> list[Output]:
         att = self._attempt
         assert att is not None and att.marked_xy_m is not None
+        if self.listener is not None:
+            self.listener("mark", att, "")
         point = self.points[att.index]
+        self.approach.record((point.x_m, point.y_m), att.yaw_rad, True)
         self.points[att.index] = with_result(point, True)
         self.marked += 1
+        self._marked_this_run += 1
         self.report_version += 1
         self.latch.clear(alerts.STUCK)
         result = self._mark_result(point, True, "", att.number)

@@ -3,7 +3,9 @@
 The shell loads a job (``<jobs_dir>/<job>.xml``, or its report ``<job>.report.xml`` when one exists,
 which resumes it), and rewrites the report atomically after every point. A command on
 ``sx/<robot>/mission_cmd`` naming another job loads that job first. With ``map_path`` set, the map
-is read once and every mark's scan is checked against it (:mod:`~sextant.services.mission.mapcheck`).
+is read once and every mark's scan is checked against it (:mod:`~sextant.services.mission.mapcheck`),
+and, with ``[mission.approach] enabled``, each point's first direction is chosen from what the map
+says the laser will see (:mod:`~sextant.services.mission.approach`).
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ from sextant.services.bus.shell import ServiceContext
 from sextant.services.mission.core import MissionConfig, MissionCore
 from sextant.services.mission.mapcheck import MapSurfaces
 from sextant.services.mission.plan import plan, route_length_m
+from sextant.services.mission.visibility import MapView
 from sextant.world.map import read_dxf
 from sextant.world.mission import MissionError, load_mission, write_mission
 
@@ -38,11 +41,12 @@ class MissionShell:
     def __init__(self, ctx: ServiceContext, config: MissionConfig) -> None:
         self.ctx = ctx
         self.config = config
-        surfaces = None
+        surfaces, view = None, None
         if config.map_path:
-            surfaces = MapSurfaces(read_dxf(config.map_path), config.map_check.sample_m)
+            given = read_dxf(config.map_path)
+            surfaces, view = MapSurfaces(given, config.map_check.sample_m), MapView(given)
             log.info("map check: the laser is checked against %s before each mark", config.map_path)
-        self.core = MissionCore(ctx.robot, config, surfaces=surfaces)
+        self.core = MissionCore(ctx.robot, config, surfaces=surfaces, view=view)
         self.lock = threading.Lock()
         self._written = 0
         self.job = ""
