@@ -19,9 +19,10 @@ from collections.abc import Callable
 import numpy as np
 
 from sextant.drivers.sim.kinematics import FloorField, FloorFieldConfig, constant_twist
-from sextant.drivers.sim.laser import LaserConfig, Lms291, RayBundle, SegmentCaster
+from sextant.drivers.sim.laser import LaserConfig, Lms291
 from sextant.drivers.sim.obstacles import Circles
 from sextant.world.geometry import Pose2, SegmentKind, Segments
+from sextant.world.raycast import RayBundle, SegmentCaster
 
 HALL_X_M = 250.0
 HALL_Y_M = 70.0

@@ -9,10 +9,11 @@ import numpy as np
 import pytest
 
 from sextant.drivers.sim.kinematics import constant_twist
-from sextant.drivers.sim.laser import LaserConfig, Lms291, RayBundle, SegmentCaster
+from sextant.drivers.sim.laser import LaserConfig, Lms291
 from sextant.drivers.sim.obstacles import Circles
 from sextant.schemas import LaserScan
 from sextant.world.geometry import Pose2, SegmentKind, Segments
+from sextant.world.raycast import RayBundle, SegmentCaster
 
 ORIGIN = Pose2(0.0, 0.0, 0.0)
 # Mount at the robot origin so that geometry in the tests is the sensor's own.

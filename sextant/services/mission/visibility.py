@@ -19,9 +19,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sextant.drivers.sim.laser import RayBundle, SegmentCaster
 from sextant.world.geometry import Pose2, SegmentKind
 from sextant.world.map import WorldMap
+from sextant.world.raycast import RayBundle, SegmentCaster
 
 WALL_KINDS = (SegmentKind.WALL, SegmentKind.SLIDING_WALL, SegmentKind.BUILDING)
 
