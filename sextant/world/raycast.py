@@ -27,6 +27,18 @@ class CastHits:
     def none(n_rays: int) -> CastHits:
         return CastHits(np.full(n_rays, np.inf), np.full(n_rays, -1, np.int64), np.zeros(n_rays))
 
+    @staticmethod
+    def nearest(n_rays: int, ray: np.ndarray, t: np.ndarray, index: np.ndarray, cos: np.ndarray) -> CastHits:
+        """Each ray's nearest of the candidate hits (``ray[k]`` hits ``index[k]`` at range ``t[k]`` with
+        |cos incidence| ``cos[k]``); rays without a candidate keep :meth:`none`'s values."""
+        best = np.full(n_rays, np.inf)
+        np.minimum.at(best, ray, t)
+        win = t == best[ray]
+        hits = CastHits(best, np.full(n_rays, -1, np.int64), np.zeros(n_rays))
+        hits.index[ray[win]] = index[win]
+        hits.cos_incidence[ray[win]] = cos[win]
+        return hits
+
 
 @dataclass(frozen=True)
 class RayBundle:
@@ -143,13 +155,8 @@ class SegmentCaster:
         if rays.rise is not None:
             ok &= rays.base_height_m + t * rays.rise[ray] < self.top_m[seg]
         seg, ray, t, denom = seg[ok], ray[ok], t[ok], denom[ok]
-        best = np.full(n_rays, np.inf)
-        np.minimum.at(best, ray, t)
-        win = t == best[ray]
-        hits = CastHits(best, np.full(n_rays, -1, np.int64), np.zeros(n_rays))
-        hits.index[ray[win]] = self.segment_index[seg[win]]
-        hits.cos_incidence[ray[win]] = np.abs(denom[win]) * self._inv_length[seg[win]]
-        return hits
+        cos = np.abs(denom) * self._inv_length[seg]
+        return CastHits.nearest(n_rays, ray, t, self.segment_index[seg], cos)
 
     def _pairs(self, rays: RayBundle, max_range_m: float) -> tuple[np.ndarray, np.ndarray]:
         """(segment, ray) index pairs whose bearing intervals overlap."""

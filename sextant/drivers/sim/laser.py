@@ -161,13 +161,7 @@ def cast_circles(circles: Circles, rays: RayBundle, max_range_m: float) -> CastH
     if rays.rise is not None:
         ok &= rays.base_height_m + t * rays.rise[ray] < circles.height_m[circle]
     circle, ray, t, root = circle[ok], ray[ok], t[ok], root[ok]
-    best = np.full(n_rays, np.inf)
-    np.minimum.at(best, ray, t)
-    win = t == best[ray]
-    hits = CastHits(best, np.full(n_rays, -1, np.int64), np.zeros(n_rays))
-    hits.index[ray[win]] = circle[win]
-    hits.cos_incidence[ray[win]] = root[win] / circles.radius_m[circle[win]]
-    return hits
+    return CastHits.nearest(n_rays, ray, t, circle, root / circles.radius_m[circle])
 
 
 # ------------------------------------------------------------------------------------------ sensor
