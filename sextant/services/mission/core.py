@@ -377,10 +377,10 @@ class MissionCore:
         self.retries: dict[str, int] = {}
         """Attempts given up, by the kind of reason (gate, map check, settling, the way)."""
         self.opposite_first = 0
+        """Points tried from the opposite direction first (:class:`ApproachChooser`)."""
         self._marked_this_run = 0
         """Marks since the last start: before the first one the estimate may still be converging
         from the operator's click, and a look-around helps it (see ``look_localised``)."""
-        """Points tried from the opposite direction first (:class:`ApproachChooser`)."""
         self.listener: Callable[[str, Attempt, str], None] | None = None
         """Told of every attempt given up (``"retry"``, the attempt, the reason) and every mark
         (``"mark"``): an evaluation's diagnostics hook (nothing in the mission depends on it)."""
