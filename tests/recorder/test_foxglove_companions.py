@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan as FoxgloveLaserScan
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
@@ -25,8 +26,15 @@ from sextant.schemas import (
     PoseEstimate,
     type_name,
 )
+from sextant.services.estimator.core import EstimatorConfig
 from sextant.services.recorder import RecordingWriter, read_recording
-from sextant.services.recorder.foxglove import detection_size_m, laser_scan, yaw_quaternion
+from sextant.services.recorder.foxglove import (
+    DEFAULT_LASER_MOUNT,
+    detection_size_m,
+    laser_scan,
+    yaw_quaternion,
+)
+from sextant.services.recorder.live import laser_mount
 
 STAMP_NS = 1_700_000_000_123_456_789
 SCAN = LaserScan(
@@ -137,7 +145,8 @@ def test_replay_reads_skip_companions_unless_asked(tmp_path: Path) -> None:
         writer.write("scan", "LaserScan", SCAN.SerializeToString(), 1)
         writer.write("scan", "LaserScan", b"\xff\xff not protobuf", 2)  # kept raw, no companion
     assert [(m.topic, m.log_time_ns) for m in read_recording(path)] == [("scan", 1), ("scan", 2)]
-    assert [m.topic for m in read_recording(path, companions=True)] == ["scan", "scan/foxglove", "scan"]
+    companions = ["scan/foxglove", "scan/foxglove/tf"]  # the scan in Foxglove's schema, the laser's mount
+    assert [m.topic for m in read_recording(path, companions=True)] == ["scan", *companions, "scan"]
 
 
 def test_conversions_are_plain_functions() -> None:
@@ -146,3 +155,50 @@ def test_conversions_are_plain_functions() -> None:
     assert detection_size_m([math.nan] * 9).x == detection_size_m([]).x > 0
     explicit = LaserScan(ranges_m=[1.0, 2.0, 3.0], angles_rad=[0.1, 0.2, 0.3], angle_min_rad=9.0)
     assert (laser_scan(explicit).start_angle, laser_scan(explicit).end_angle) == pytest.approx((0.1, 0.3))
+
+
+def test_robot_frames_and_transforms_put_scans_on_the_map(tmp_path: Path) -> None:
+    """A robot's pose becomes map -> r7/base_link, its laser's mount r7/base_link -> r7/laser (once)."""
+    scan = LaserScan(header=Header(stamp_ns=STAMP_NS, robot="r7", frame_id="laser"), ranges_m=[1.0, 2.0])
+    pose = PoseEstimate(
+        header=Header(stamp_ns=STAMP_NS, robot="r7", frame_id="map"), x_m=3.0, y_m=-2.0, yaw_rad=0.5
+    )
+    path = tmp_path / "tf.mcap"
+    with RecordingWriter(path, laser_mount=(0.2, -0.05, 0.1)) as writer:
+        for i, (topic, message) in enumerate(
+            [("sx/r7/scan", scan), ("sx/r7/pose", pose), ("sx/r7/scan", scan)]
+        ):
+            writer.write(topic, type_name(message), message.SerializeToString(), log_time_ns=i)
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        got = [(c.topic, s.name, v) for s, c, _, v in reader.iter_decoded_messages()]
+    transforms = {
+        t: as_foxglove(v, FrameTransform) for t, name, v in got if name == "foxglove.FrameTransform"
+    }
+    assert [t for t, name, _ in got if name == "foxglove.FrameTransform"] == [
+        "sx/r7/scan/foxglove/tf",  # the mount, written with the first scan only
+        "sx/r7/pose/foxglove/tf",
+    ]
+    mount, at = transforms["sx/r7/scan/foxglove/tf"], transforms["sx/r7/pose/foxglove/tf"]
+    assert (mount.parent_frame_id, mount.child_frame_id) == ("r7/base_link", "r7/laser")
+    assert (mount.translation.x, mount.translation.y) == pytest.approx((0.2, -0.05))
+    assert yaw_of(mount.rotation) == pytest.approx(0.1) and mount.timestamp.ToNanoseconds() == 0
+    assert (at.parent_frame_id, at.child_frame_id) == ("map", "r7/base_link")
+    assert (at.translation.x, at.translation.y, yaw_of(at.rotation)) == pytest.approx((3.0, -2.0, 0.5))
+    assert at.timestamp.ToNanoseconds() == STAMP_NS
+    scans = [as_foxglove(v, FoxgloveLaserScan) for t, _, v in got if t == "sx/r7/scan/foxglove"]
+    assert [s.frame_id for s in scans] == ["r7/laser", "r7/laser"]
+    assert [m.topic for m in read_recording(path)] == ["sx/r7/scan", "sx/r7/pose", "sx/r7/scan"]
+
+
+def test_laser_mount_comes_from_the_estimator_table() -> None:
+    defaults = EstimatorConfig()
+    assert (defaults.mount_x_m, defaults.mount_y_m, defaults.mount_yaw_rad) == DEFAULT_LASER_MOUNT
+    assert laser_mount({}, "robot.toml") == DEFAULT_LASER_MOUNT
+    assert laser_mount({"estimator": {"mount_x_m": 0.3, "mount_yaw_rad": 0.02}}, "robot.toml") == (
+        0.3,
+        0.0,
+        0.02,
+    )
+    with pytest.raises(ValueError, match=r"robot.toml \[estimator\] mount_y_m: must be a finite number"):
+        laser_mount({"estimator": {"mount_y_m": "left"}}, "robot.toml")

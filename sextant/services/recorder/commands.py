@@ -19,7 +19,7 @@ from typing import Any
 from sextant.errors import CommandError
 from sextant.services.bus.config import from_table, load_toml
 from sextant.services.bus.session import Bus, BusConfig
-from sextant.services.recorder.live import check_keyexprs, parse_remap, record, replay
+from sextant.services.recorder.live import check_keyexprs, laser_mount, parse_remap, record, replay
 from sextant.services.recorder.mcap_io import RecordingDamaged, RecordingInfo, recording_info
 
 EXIT_DAMAGED = 1
@@ -40,6 +40,13 @@ def _bus_config(path: str | None) -> BusConfig:
     return from_table(BusConfig, tables.get("bus"), f"{path or '<defaults>'} [bus]")
 
 
+def _laser_mount(path: str | None) -> tuple[float, float, float]:
+    try:
+        return laser_mount(load_toml(path) if path else {}, path or "<defaults>")
+    except ValueError as exc:
+        raise CommandError(str(exc)) from None
+
+
 def _stop_on_signals(stop: threading.Event) -> None:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -50,7 +57,10 @@ def register_record(sub: argparse._SubParsersAction) -> None:
     p.add_argument("keyexprs", nargs="+", metavar="KEYEXPR", help="e.g. 'sx/r1/**'")
     p.add_argument("-o", "--output", required=True, type=Path, help="the .mcap file to write")
     p.add_argument("--duration", type=float, help="seconds to record (default: until Ctrl-C)")
-    p.add_argument("--config", help="TOML whose [bus] table says how to reach the bus")
+    p.add_argument(
+        "--config",
+        help="TOML: [bus] says how to reach the bus, [estimator] mount_* where the laser sits",
+    )
     p.set_defaults(func=cmd_record)
 
 
@@ -70,12 +80,13 @@ def _check_record_args(args: argparse.Namespace) -> None:
 
 def cmd_record(args: argparse.Namespace) -> int:
     _check_record_args(args)
+    mount = _laser_mount(args.config)
     stop = threading.Event()
     _stop_on_signals(stop)
     if args.duration is not None:
         threading.Timer(args.duration, stop.set).start()
     with Bus.open(_bus_config(args.config), "base", "record") as bus:
-        stats = record(bus, args.keyexprs, args.output, stop)
+        stats = record(bus, args.keyexprs, args.output, stop, mount)
     print(f"recorded {stats.messages} messages to {args.output}", file=sys.stderr)
     if stats.skipped_untyped:
         print(f"skipped {stats.skipped_untyped} samples without a protobuf type", file=sys.stderr)

@@ -4,6 +4,12 @@ A recording keeps every message in its own Sextant schema (that is what replay r
 person wants to look at are also written a second time, converted, on ``<topic>/foxglove`` so the file
 opens in Foxglove with scans, poses, images and detections drawn. Each conversion is a small pure function
 from one Sextant message to one Foxglove message (or None when the message has no Foxglove equivalent).
+
+Frames: a robot's frames are named ``<robot>/base_link`` and ``<robot>/laser`` (from ``header.robot``), so
+several robots' scans do not share one frame. Each pose is also a ``foxglove.FrameTransform`` map →
+``<robot>/base_link`` (on ``<pose topic>/foxglove/tf``), and the first scan of each robot writes the laser's
+mount, ``<robot>/base_link`` → ``<robot>/laser`` (on ``<scan topic>/foxglove/tf``, stamped 0: valid at every
+time): with both, a 3D panel in frame ``map`` draws the scans over the map where the estimate puts them.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from typing import Any
 
 from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan as FoxgloveLaserScan
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
@@ -34,6 +41,10 @@ COMPANION_METADATA_KEY = "sextant.companion_of"
 
 DEFAULT_SCAN_FRAME = "laser"
 DEFAULT_WORLD_FRAME = "map"
+BASE_FRAME = "base_link"
+TRANSFORM_SUFFIX = "/tf"
+DEFAULT_LASER_MOUNT = (0.15, 0.0, 0.0)
+"""The laser's (x_m, y_m, yaw_rad) on the robot when the config does not say: the estimator's default."""
 COMPRESSED_FORMATS = frozenset({"jpeg", "png", "webp", "avif"})
 DETECTION_MIN_SIZE_M = 0.1
 DETECTION_DEFAULT_SIZE_M = 0.5  # when the covariance is missing or unusable
@@ -51,6 +62,16 @@ DETECTION_ALPHA = 0.6
 def companion_topic(topic: str) -> str:
     """The topic of the Foxglove companion channel of ``topic``."""
     return f"{topic}{COMPANION_SUFFIX}"
+
+
+def transform_topic(topic: str) -> str:
+    """The topic of the Foxglove transforms derived from ``topic``."""
+    return f"{companion_topic(topic)}{TRANSFORM_SUFFIX}"
+
+
+def robot_frame(header: Header, frame: str) -> str:
+    """``frame`` of the robot that sent ``header`` (``r1/laser``); unchanged when no robot is named."""
+    return f"{header.robot}/{frame}" if header.robot else frame
 
 
 def timestamp(header: Header) -> Timestamp:
@@ -78,7 +99,7 @@ def laser_scan(scan: LaserScan) -> FoxgloveLaserScan:
         end_rad = scan.angle_min_rad + scan.angle_increment_rad * max(count - 1, 0)
     return FoxgloveLaserScan(
         timestamp=timestamp(scan.header),
-        frame_id=scan.header.frame_id or DEFAULT_SCAN_FRAME,
+        frame_id=robot_frame(scan.header, scan.header.frame_id or DEFAULT_SCAN_FRAME),
         pose=Pose(position=Vector3(), orientation=yaw_quaternion(0.0)),
         start_angle=start_rad,
         end_angle=end_rad,
@@ -95,6 +116,29 @@ def pose_in_frame(estimate: PoseEstimate) -> PoseInFrame:
             position=Vector3(x=estimate.x_m, y=estimate.y_m, z=estimate.z_m),
             orientation=yaw_quaternion(estimate.yaw_rad),
         ),
+    )
+
+
+def pose_transform(estimate: PoseEstimate) -> FrameTransform:
+    """The estimate as the transform map → ``<robot>/base_link``."""
+    return FrameTransform(
+        timestamp=timestamp(estimate.header),
+        parent_frame_id=estimate.header.frame_id or DEFAULT_WORLD_FRAME,
+        child_frame_id=robot_frame(estimate.header, BASE_FRAME),
+        translation=Vector3(x=estimate.x_m, y=estimate.y_m, z=estimate.z_m),
+        rotation=yaw_quaternion(estimate.yaw_rad),
+    )
+
+
+def mount_transform(scan: LaserScan, mount: tuple[float, float, float]) -> FrameTransform:
+    """``<robot>/base_link`` → the scan's frame, the laser's (x_m, y_m, yaw_rad) on the robot; stamped 0."""
+    x_m, y_m, yaw_rad = mount
+    return FrameTransform(
+        timestamp=Timestamp(),
+        parent_frame_id=robot_frame(scan.header, BASE_FRAME),
+        child_frame_id=robot_frame(scan.header, scan.header.frame_id or DEFAULT_SCAN_FRAME),
+        translation=Vector3(x=x_m, y=y_m, z=0.0),
+        rotation=yaw_quaternion(yaw_rad),
     )
 
 

@@ -8,16 +8,19 @@ pace scaled by ``rate`` or as fast as possible.
 from __future__ import annotations
 
 import logging
+import math
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import zenoh
 
 from sextant.services.bus import streams as st
 from sextant.services.bus.session import Bus, Received
+from sextant.services.recorder.foxglove import DEFAULT_LASER_MOUNT
 from sextant.services.recorder.mcap_io import RecordingDamaged, RecordingWriter, read_recording
 
 log = logging.getLogger(__name__)
@@ -43,12 +46,31 @@ def check_keyexprs(keyexprs: list[str]) -> None:
             raise ValueError(f"{keyexpr!r} is not a Zenoh key expression: {why}") from None
 
 
-def record(bus: Bus, keyexprs: list[str], out: Path, stop: threading.Event) -> RecordStats:
+def laser_mount(tables: Mapping[str, Any], where: str) -> tuple[float, float, float]:
+    """The laser's (x_m, y_m, yaw_rad) on the robot from a config's ``[estimator]`` table (where the
+    robot's laser mount is configured), for the recording's base_link → laser transform."""
+    table = tables.get("estimator") or {}
+    mount = []
+    for key, default in zip(("mount_x_m", "mount_y_m", "mount_yaw_rad"), DEFAULT_LASER_MOUNT, strict=True):
+        value = table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise ValueError(f"{where} [estimator] {key}: must be a finite number, got {value!r}")
+        mount.append(float(value))
+    return mount[0], mount[1], mount[2]
+
+
+def record(
+    bus: Bus,
+    keyexprs: list[str],
+    out: Path,
+    stop: threading.Event,
+    laser_mount: tuple[float, float, float] = DEFAULT_LASER_MOUNT,
+) -> RecordStats:
     """Record every sample on ``keyexprs`` until ``stop`` is set. Samples without a protobuf type
     in their encoding cannot be decoded later and are counted, not recorded."""
     stats = RecordStats()
     lock = threading.Lock()
-    with RecordingWriter(out) as writer:
+    with RecordingWriter(out, laser_mount=laser_mount) as writer:
 
         def on_sample(rx: Received) -> None:
             with lock:

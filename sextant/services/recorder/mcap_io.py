@@ -29,13 +29,22 @@ from google.protobuf import descriptor_pool
 from google.protobuf.descriptor import Descriptor, FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import DecodeError
+from google.protobuf.message import Message as ProtoMessage
 from mcap.records import Channel, Chunk, Footer, Header, McapRecord, Message, Schema, Statistics
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
 
-from sextant.schemas import UnknownMessageType, message_type
-from sextant.services.recorder.foxglove import COMPANION_METADATA_KEY, CONVERTERS, companion_topic
+from sextant.schemas import LaserScan, PoseEstimate, UnknownMessageType, message_type
+from sextant.services.recorder.foxglove import (
+    COMPANION_METADATA_KEY,
+    CONVERTERS,
+    DEFAULT_LASER_MOUNT,
+    companion_topic,
+    mount_transform,
+    pose_transform,
+    transform_topic,
+)
 from sextant.services.recorder.scan import (
     MESSAGE_FIXED_BYTES,
     RECORD_PREFIX_BYTES,
@@ -179,7 +188,8 @@ class RecordingWriter:
 
     ``chunk_size_bytes`` and ``chunk_span_ns`` (of log time) bound a chunk; each chunk is flushed (and
     fsynced if ``fsync``) when cut, and :meth:`flush` cuts one on demand (a recorder calls it on a timer
-    when traffic is slow). ``foxglove_companions`` adds the Foxglove channels of :mod:`.foxglove`.
+    when traffic is slow). ``foxglove_companions`` adds the Foxglove channels of :mod:`.foxglove`, with
+    the transforms of each robot's poses and of its laser's ``laser_mount`` (x_m, y_m, yaw_rad on the robot).
     """
 
     def __init__(
@@ -190,6 +200,7 @@ class RecordingWriter:
         chunk_size_bytes: int = DEFAULT_CHUNK_SIZE_BYTES,
         chunk_span_ns: int = DEFAULT_CHUNK_SPAN_NS,
         foxglove_companions: bool = True,
+        laser_mount: tuple[float, float, float] = DEFAULT_LASER_MOUNT,
         fsync: bool = True,
     ) -> None:
         if compression not in _MCAP_COMPRESSION:
@@ -202,6 +213,8 @@ class RecordingWriter:
         self._chunk_size_bytes = chunk_size_bytes
         self._chunk_span_ns = chunk_span_ns
         self._foxglove_companions = foxglove_companions
+        self._laser_mount = laser_mount
+        self._mounts_written: set[tuple[str, str]] = set()  # (scan topic, frame) whose mount is written
         self._fsync = fsync
         self._file: BinaryIO = open(self.path, "wb")  # noqa: SIM115 - closed by close()
         try:
@@ -335,16 +348,23 @@ class RecordingWriter:
                     "%s: payload on %s is not a valid %s; no Foxglove companion", self.path, topic, name
                 )
             return
+        metadata = {COMPANION_METADATA_KEY: topic}
         companion = convert(message)
         if companion is not None:
-            self._add(
-                companion_topic(topic),
-                companion.DESCRIPTOR,
-                companion.SerializeToString(),
-                log_time_ns,
-                publish_time_ns,
-                {COMPANION_METADATA_KEY: topic},
-            )
+            self._add_message(companion_topic(topic), companion, log_time_ns, publish_time_ns, metadata)
+        transform = None
+        if isinstance(message, PoseEstimate):
+            transform = pose_transform(message)
+        elif isinstance(message, LaserScan) and (topic, message.header.frame_id) not in self._mounts_written:
+            self._mounts_written.add((topic, message.header.frame_id))
+            transform = mount_transform(message, self._laser_mount)
+        if transform is not None:
+            self._add_message(transform_topic(topic), transform, log_time_ns, publish_time_ns, metadata)
+
+    def _add_message(
+        self, topic: str, message: ProtoMessage, log_ns: int, publish_ns: int, metadata: dict[str, str]
+    ) -> None:
+        self._add(topic, message.DESCRIPTOR, message.SerializeToString(), log_ns, publish_ns, metadata)
 
     def _maybe_cut_chunk(self, log_time_ns: int) -> None:
         first_ns = self._chunk_first_log_ns

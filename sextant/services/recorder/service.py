@@ -8,7 +8,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from sextant.services.bus.shell import ServiceContext
-from sextant.services.recorder.live import check_keyexprs, record
+from sextant.services.recorder.live import check_keyexprs, laser_mount, record
 
 
 @dataclass
@@ -32,5 +32,6 @@ def run(ctx: ServiceContext) -> None:
     directory.mkdir(parents=True, exist_ok=True)
     stamp = datetime.fromtimestamp(ctx.now_ns() / 1e9, UTC).strftime("%Y%m%dT%H%M%SZ")
     out = directory / f"{ctx.robot}-{stamp}.mcap"
-    stats = record(ctx.bus, config.keyexprs, out, ctx.stop)
+    mount = laser_mount(ctx.tables, ctx.config_path)
+    stats = record(ctx.bus, config.keyexprs, out, ctx.stop, mount)
     ctx.counters["recorded"] = stats.messages
