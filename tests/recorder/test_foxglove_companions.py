@@ -15,6 +15,7 @@ from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
+from sextant.drivers.sim.venues.common import feature
 from sextant.schemas import (
     Alert,
     CameraFrame,
@@ -29,12 +30,15 @@ from sextant.schemas import (
 from sextant.services.estimator.core import EstimatorConfig
 from sextant.services.recorder import RecordingWriter, read_recording
 from sextant.services.recorder.foxglove import (
+    COMPANION_METADATA_KEY,
     DEFAULT_LASER_MOUNT,
     detection_size_m,
     laser_scan,
+    map_scene,
     yaw_quaternion,
 )
-from sextant.services.recorder.live import laser_mount
+from sextant.services.recorder.live import drawn_map, laser_mount
+from sextant.world.map import Arc, FeatureKind, Line, WorldMap, read_dxf, write_dxf
 
 STAMP_NS = 1_700_000_000_123_456_789
 SCAN = LaserScan(
@@ -202,3 +206,47 @@ def test_laser_mount_comes_from_the_estimator_table() -> None:
     )
     with pytest.raises(ValueError, match=r"robot.toml \[estimator\] mount_y_m: must be a finite number"):
         laser_mount({"estimator": {"mount_y_m": "left"}}, "robot.toml")
+
+
+def hall_map(path: Path) -> Path:
+    """A DXF written with ezdxf: two walls, a round pillar and a glass pane."""
+    world = WorldMap(
+        features=(
+            feature(FeatureKind.WALL, [Line((0.0, 0.0), (20.0, 0.0)), Line((20.0, 0.0), (20.0, 10.0))]),
+            feature(FeatureKind.PILLAR, [Arc.circle((8.0, 5.0), 0.35)]),
+            feature(FeatureKind.GLASS, [Line((0.0, 10.0), (20.0, 10.0))]),
+        )
+    )
+    write_dxf(world, path)
+    return path
+
+
+def test_the_map_is_drawn_once_for_foxglove_and_replay_leaves_it_out(tmp_path: Path) -> None:
+    world = read_dxf(hall_map(tmp_path / "hall.dxf"))
+    path = tmp_path / "m.mcap"
+    with RecordingWriter(path) as writer:
+        writer.write_view("map/foxglove", map_scene(world, STAMP_NS), STAMP_NS, str(tmp_path / "hall.dxf"))
+        writer.write("sx/r1/pose", type_name(POSE), POSE.SerializeToString(), STAMP_NS + 1)
+    with path.open("rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        views = [(c, v) for s, c, _, v in reader.iter_decoded_messages() if s.name == "foxglove.SceneUpdate"]
+    [(channel, value)] = views
+    assert channel.topic == "map/foxglove" and channel.metadata[COMPANION_METADATA_KEY].endswith("hall.dxf")
+    [entity] = as_foxglove(value, SceneUpdate).entities
+    assert (entity.id, entity.frame_id, entity.timestamp.ToNanoseconds()) == ("map", "map", STAMP_NS)
+    glass, pillar, wall = entity.lines  # one line list per kind, by name
+    assert [len(line.points) // 2 for line in (glass, wall)] == [1, 2]
+    assert len(pillar.points) // 2 >= 8  # the circle as chords within 1 cm
+    assert glass.color.b > glass.color.r and wall.color.r == wall.color.b  # glass drawn apart
+    xs = [p.x for line in entity.lines for p in line.points]
+    assert (min(xs), max(xs)) == pytest.approx((0.0, 20.0), abs=1e-6)
+    assert [m.topic for m in read_recording(path)] == ["sx/r1/pose"]
+
+
+def test_the_map_to_draw_comes_from_the_estimator_table(tmp_path: Path) -> None:
+    dxf = hall_map(tmp_path / "hall.dxf")
+    assert drawn_map({}, None, "robot.toml") is None
+    assert len(drawn_map({"estimator": {"map_path": str(dxf)}}, None, "robot.toml").features) == 3
+    (tmp_path / "bad.dxf").write_text("not a drawing")
+    with pytest.raises(ValueError, match=r"robot.toml: the map to draw into the recording, .*bad.dxf"):
+        drawn_map({"estimator": {"map_path": str(dxf)}}, tmp_path / "bad.dxf", "robot.toml")

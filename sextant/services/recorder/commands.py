@@ -19,8 +19,9 @@ from typing import Any
 from sextant.errors import CommandError
 from sextant.services.bus.config import from_table, load_toml
 from sextant.services.bus.session import Bus, BusConfig
-from sextant.services.recorder.live import check_keyexprs, laser_mount, parse_remap, record, replay
+from sextant.services.recorder.live import check_keyexprs, drawn_map, laser_mount, parse_remap, record, replay
 from sextant.services.recorder.mcap_io import RecordingDamaged, RecordingInfo, recording_info
+from sextant.world.map import WorldMap
 
 EXIT_DAMAGED = 1
 _NS_PER_S = 1_000_000_000
@@ -40,9 +41,12 @@ def _bus_config(path: str | None) -> BusConfig:
     return from_table(BusConfig, tables.get("bus"), f"{path or '<defaults>'} [bus]")
 
 
-def _laser_mount(path: str | None) -> tuple[float, float, float]:
+def _robot_frame(args: argparse.Namespace) -> tuple[tuple[float, float, float], WorldMap | None]:
+    """The laser's mount and the map to draw, from ``--config``'s ``[estimator]`` table and ``--map``."""
+    tables = load_toml(args.config) if args.config else {}
+    where = args.config or "<defaults>"
     try:
-        return laser_mount(load_toml(path) if path else {}, path or "<defaults>")
+        return laser_mount(tables, where), drawn_map(tables, args.map, "--map" if args.map else where)
     except ValueError as exc:
         raise CommandError(str(exc)) from None
 
@@ -60,6 +64,11 @@ def register_record(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--config",
         help="TOML: [bus] says how to reach the bus, [estimator] mount_* where the laser sits",
+    )
+    p.add_argument(
+        "--map",
+        type=Path,
+        help="DXF drawn into the recording for Foxglove (default: --config's [estimator] map_path)",
     )
     p.set_defaults(func=cmd_record)
 
@@ -80,13 +89,13 @@ def _check_record_args(args: argparse.Namespace) -> None:
 
 def cmd_record(args: argparse.Namespace) -> int:
     _check_record_args(args)
-    mount = _laser_mount(args.config)
+    mount, world = _robot_frame(args)
     stop = threading.Event()
     _stop_on_signals(stop)
     if args.duration is not None:
         threading.Timer(args.duration, stop.set).start()
     with Bus.open(_bus_config(args.config), "base", "record") as bus:
-        stats = record(bus, args.keyexprs, args.output, stop, mount)
+        stats = record(bus, args.keyexprs, args.output, stop, mount, world)
     print(f"recorded {stats.messages} messages to {args.output}", file=sys.stderr)
     if stats.skipped_untyped:
         print(f"skipped {stats.skipped_untyped} samples without a protobuf type", file=sys.stderr)

@@ -10,6 +10,8 @@ several robots' scans do not share one frame. Each pose is also a ``foxglove.Fra
 ``<robot>/base_link`` (on ``<pose topic>/foxglove/tf``), and the first scan of each robot writes the laser's
 mount, ``<robot>/base_link`` → ``<robot>/laser`` (on ``<scan topic>/foxglove/tf``, stamped 0: valid at every
 time): with both, a 3D panel in frame ``map`` draws the scans over the map where the estimate puts them.
+The map itself (the DXF the robot localises on) is drawn once as a ``foxglove.SceneUpdate`` on
+``map/foxglove`` (:func:`map_scene`).
 """
 
 from __future__ import annotations
@@ -22,6 +24,8 @@ from foxglove_schemas_protobuf.Color_pb2 import Color
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.LaserScan_pb2 import LaserScan as FoxgloveLaserScan
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.Point3_pb2 import Point3 as FoxglovePoint3
 from foxglove_schemas_protobuf.Pose_pb2 import Pose
 from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame
 from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
@@ -34,6 +38,7 @@ from google.protobuf.message import Message
 from google.protobuf.timestamp_pb2 import Timestamp
 
 from sextant.schemas import CameraFrame, Detection, DetectionKind, Header, LaserScan, PoseEstimate, type_name
+from sextant.world.map import FeatureKind, WorldMap
 
 COMPANION_SUFFIX = "/foxglove"
 COMPANION_METADATA_KEY = "sextant.companion_of"
@@ -57,6 +62,15 @@ DETECTION_COLOURS: Mapping[int, tuple[float, float, float]] = {
     DetectionKind.DETECTION_KIND_STICK: (1.0, 1.0, 0.2),
 }
 DETECTION_ALPHA = 0.6
+MAP_TOPIC = "map/foxglove"
+MAP_CHORD_TOL_M = 0.01
+MAP_LINE_PX = 1.5
+MAP_COLOURS: Mapping[FeatureKind, tuple[float, float, float, float]] = {
+    FeatureKind.GLASS: (0.4, 0.7, 1.0, 0.8),  # the laser sees through it
+    FeatureKind.DOOR: (0.3, 0.8, 0.3, 0.8),
+    FeatureKind.STICK: (1.0, 1.0, 0.2, 1.0),
+}
+MAP_DEFAULT_COLOUR = (0.75, 0.75, 0.75, 1.0)
 
 
 def companion_topic(topic: str) -> str:
@@ -195,6 +209,35 @@ def scene_update(detection: Detection) -> SceneUpdate:
         spheres=[sphere],
         texts=[label],
     )
+    return SceneUpdate(entities=[entity])
+
+
+def _colour(rgba: tuple[float, float, float, float]) -> Color:
+    return Color(r=rgba[0], g=rgba[1], b=rgba[2], a=rgba[3])
+
+
+def map_scene(world: WorldMap, stamp_ns: int = 0) -> SceneUpdate:
+    """The map's outlines in frame ``map``, one line list per kind of feature, shown at every time."""
+    by_kind: dict[FeatureKind, list[FoxglovePoint3]] = {}
+    for f in world.features:
+        starts, ends = f.chord_segments(MAP_CHORD_TOL_M)
+        points = by_kind.setdefault(f.kind, [])
+        for (x1, y1), (x2, y2) in zip(starts.tolist(), ends.tolist(), strict=True):
+            points += [FoxglovePoint3(x=x1, y=y1), FoxglovePoint3(x=x2, y=y2)]
+    lines = [
+        LinePrimitive(
+            type=LinePrimitive.Type.LINE_LIST,
+            pose=Pose(position=Vector3(), orientation=yaw_quaternion(0.0)),
+            thickness=MAP_LINE_PX,
+            scale_invariant=True,
+            points=points,
+            color=_colour(MAP_COLOURS.get(kind, MAP_DEFAULT_COLOUR)),
+        )
+        for kind, points in sorted(by_kind.items())
+    ]
+    stamp = Timestamp()
+    stamp.FromNanoseconds(stamp_ns)
+    entity = SceneEntity(timestamp=stamp, frame_id=DEFAULT_WORLD_FRAME, id="map", lines=lines)
     return SceneUpdate(entities=[entity])
 
 

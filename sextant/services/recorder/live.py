@@ -20,8 +20,9 @@ import zenoh
 
 from sextant.services.bus import streams as st
 from sextant.services.bus.session import Bus, Received
-from sextant.services.recorder.foxglove import DEFAULT_LASER_MOUNT
+from sextant.services.recorder.foxglove import DEFAULT_LASER_MOUNT, MAP_TOPIC, map_scene
 from sextant.services.recorder.mcap_io import RecordingDamaged, RecordingWriter, read_recording
+from sextant.world.map import MapReadError, WorldMap, read_dxf
 
 log = logging.getLogger(__name__)
 
@@ -59,18 +60,35 @@ def laser_mount(tables: Mapping[str, Any], where: str) -> tuple[float, float, fl
     return mount[0], mount[1], mount[2]
 
 
+def drawn_map(tables: Mapping[str, Any], path: str | Path | None, where: str) -> WorldMap | None:
+    """The map to draw into a recording: ``path``, else the ``[estimator]`` table's ``map_path`` (the
+    map the robot localises on), else none. A map that cannot be read is an error naming it."""
+    path = path or (tables.get("estimator") or {}).get("map_path")
+    if not path:
+        return None
+    try:
+        return read_dxf(path)
+    except (OSError, MapReadError) as exc:
+        raise ValueError(f"{where}: the map to draw into the recording, {path}: {exc}") from None
+
+
 def record(
     bus: Bus,
     keyexprs: list[str],
     out: Path,
     stop: threading.Event,
     laser_mount: tuple[float, float, float] = DEFAULT_LASER_MOUNT,
+    world: WorldMap | None = None,
 ) -> RecordStats:
     """Record every sample on ``keyexprs`` until ``stop`` is set. Samples without a protobuf type
-    in their encoding cannot be decoded later and are counted, not recorded."""
+    in their encoding cannot be decoded later and are counted, not recorded. ``world`` is drawn first,
+    for Foxglove (``map/foxglove``)."""
     stats = RecordStats()
     lock = threading.Lock()
     with RecordingWriter(out, laser_mount=laser_mount) as writer:
+        if world is not None:
+            now_ns = time.time_ns()
+            writer.write_view(MAP_TOPIC, map_scene(world, now_ns), now_ns, world.report.source or "map")
 
         def on_sample(rx: Received) -> None:
             with lock:

@@ -266,6 +266,17 @@ class RecordingWriter:
             self._add_companion(topic, descriptor, data, log_time_ns, publish_ns)
         self._maybe_cut_chunk(log_time_ns)
 
+    def write_view(self, topic: str, message: ProtoMessage, log_time_ns: int, source: str) -> None:
+        """Record a message already in a Foxglove schema, drawn from ``source`` (e.g. the map file).
+
+        It is a companion channel: replay leaves it out, ``sextant info`` names its source.
+        """
+        if self._closed:
+            raise ValueError(f"{self.path}: write after close")
+        _check_time_ns("log_time_ns", log_time_ns)
+        self._add_message(topic, message, log_time_ns, log_time_ns, {COMPANION_METADATA_KEY: source})
+        self._maybe_cut_chunk(log_time_ns)
+
     def flush(self) -> None:
         """Cut the chunk in progress and push it to disk: everything written so far survives a crash."""
         if self._closed:

@@ -8,7 +8,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 from sextant.services.bus.shell import ServiceContext
-from sextant.services.recorder.live import check_keyexprs, laser_mount, record
+from sextant.services.recorder.live import check_keyexprs, drawn_map, laser_mount, record
 
 
 @dataclass
@@ -16,6 +16,9 @@ class RecorderConfig:
     keyexprs: list[str] = field(default_factory=lambda: ["sx/**"])
     directory: Path | None = None
     """Where recordings go; default ``<data_dir>/recordings``."""
+    map_path: Path | None = None
+    """The DXF drawn into each recording for Foxglove (``map/foxglove``); default: the ``[estimator]``
+    table's ``map_path`` if the config has one."""
 
     def validate(self) -> None:
         if not self.keyexprs:
@@ -33,5 +36,6 @@ def run(ctx: ServiceContext) -> None:
     stamp = datetime.fromtimestamp(ctx.now_ns() / 1e9, UTC).strftime("%Y%m%dT%H%M%SZ")
     out = directory / f"{ctx.robot}-{stamp}.mcap"
     mount = laser_mount(ctx.tables, ctx.config_path)
-    stats = record(ctx.bus, config.keyexprs, out, ctx.stop, mount)
+    world = drawn_map(ctx.tables, config.map_path, f"{ctx.config_path} [recorder]")
+    stats = record(ctx.bus, config.keyexprs, out, ctx.stop, mount, world)
     ctx.counters["recorded"] = stats.messages
