@@ -58,10 +58,17 @@ class ExploreConfig:
     (seed 002 §4.3), so a room crossed without stopping reads as little more than the corridor."""
     groups: tuple[tuple[tuple[int, ...], int], ...] = (((1, 2), 2), ((0,), 2))
     """(floors, robots) per group, robots named r1, r2, ... in this order."""
+    survey_spacing_m: float = 3.0
+    """A survey (``Explorer.survey``) stops once per square this big of the room: the room's strongest
+    settled reading is then within about 2 m of any source in it."""
+    survey_dwell_s: float = 25.0
+    """How long a survey stop reads: a little over the SCD30's 20 s rising-edge lag."""
 
     def __post_init__(self) -> None:
-        if min(self.cell_m, self.spacing_m, self.stairs_m) <= 0.0 or self.inset_m < 0.0:
-            raise ValueError("explore: cell_m, spacing_m, stairs_m must be positive and inset_m >= 0")
+        if min(self.cell_m, self.spacing_m, self.stairs_m, self.survey_spacing_m) <= 0.0:
+            raise ValueError("explore: cell_m, spacing_m, stairs_m, survey_spacing_m must be positive")
+        if self.inset_m < 0.0 or self.survey_dwell_s < 0.0:
+            raise ValueError("explore: inset_m and survey_dwell_s must be >= 0")
         if not self.groups or any(k < 1 or not floors for floors, k in self.groups):
             raise ValueError("explore: every group needs floors and at least one robot")
 
@@ -283,6 +290,7 @@ class Explorer:
             self.plan_free[f] = self.map_free[f] | self.drive_free[f]
         self.plan_graph = self._graph(self.plan_free)
         self.drive_graph = self._graph(self.drive_free)
+        self._room_labels: dict[int, np.ndarray] = {}
 
     def _graph(self, free: dict[int, np.ndarray]) -> csr_matrix:
         return _graph(self.grid, free, _stair_links(self.grid, self.plans, free), self.config.stairs_m)
@@ -392,6 +400,99 @@ class Explorer:
                         dwell[len(nodes) - 1] = dwell.get(len(nodes) - 1, 0.0) + t.dwell_s
                 routes[f"r{robot}"] = self._waypoints(nodes, dwell) if len(nodes) > 1 else []
         return routes
+
+    def survey(
+        self, room: tuple[int, float, float], here: tuple[int, float, float], radius_m: float = 0.0
+    ) -> list[Waypoint]:
+        """A sweep of the map room around ``room`` (floor, x_m, y_m; doors shut): from ``here`` (the
+        robot, floor, x_m, y_m) through one stop per ``survey_spacing_m`` square of the room that the
+        robot can reach, ``survey_dwell_s`` at each, nearest next, and back to ``here``, so the robot
+        then goes on with its route. With ``radius_m`` > 0 (a corridor's or a hall's reading) one stop
+        in each other map room that comes within ``radius_m`` of the point instead: a look into the
+        rooms whose air the reading may be. The answer to a detector's ``SurveyRequest``; [] if the
+        point is in no room of the map or nothing of it is reachable."""
+        floor, x_m, y_m = room
+        if floor not in self.map_free:
+            return []
+        labels = self._rooms(floor)
+        cell = self._nearest(labels > 0, *self.grid.cell(x_m, y_m))
+        if cell is None:
+            return []
+        goals = self._neighbours(labels, cell, radius_m) if radius_m > 0.0 else self._squares(labels, cell)
+        start = self._drive_node(here)
+        _, comp = connected_components(self.drive_graph, directed=False)
+        stops = [n for n in (self.grid.node(floor, i, j) for i, j in goals) if comp[n] == comp[start]]
+        if not stops:
+            return []
+        nodes, left = [start], set(stops)
+        dwell: dict[int, float] = {}
+        while left:
+            dist = dijkstra(self.drive_graph, indices=nodes[-1], limit=200.0)
+            nxt = min(left, key=lambda n: dist[n])
+            left.discard(nxt)
+            if nxt != nodes[-1]:
+                nodes += self._path(nodes[-1], nxt)[1:]
+            dwell[len(nodes) - 1] = self.config.survey_dwell_s
+        if nodes[-1] != start:
+            nodes += self._path(nodes[-1], start)[1:]
+        return self._waypoints(nodes, dwell)
+
+    def _squares(self, labels: np.ndarray, cell: tuple[int, int]) -> list[tuple[int, int]]:
+        """One cell per ``survey_spacing_m`` square of the region of ``cell``, nearest the square's centre."""
+        ii, jj = np.nonzero(labels == labels[cell])
+        c = self.grid.centre(ii, jj)
+        key = np.floor((c - c.min(axis=0)) / self.config.survey_spacing_m).astype(int)
+        _, inverse = np.unique(key, axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        out = []
+        for k in range(int(inverse.max()) + 1):
+            g = c[inverse == k].mean(axis=0)
+            best = int(np.argmin(np.sum((c - g) ** 2, axis=1)))
+            out.append((int(ii[best]), int(jj[best])))
+        return out
+
+    def _neighbours(
+        self, labels: np.ndarray, cell: tuple[int, int], radius_m: float
+    ) -> list[tuple[int, int]]:
+        """Per other region with a cell within ``radius_m`` of ``cell``, its cell nearest its centre."""
+        r = math.ceil(radius_m / self.grid.cell_m)
+        i0, j0 = max(cell[0] - r, 0), max(cell[1] - r, 0)
+        window = labels[i0 : cell[0] + r + 1, j0 : cell[1] + r + 1]
+        wi, wj = np.nonzero(window)
+        close = (wi + i0 - cell[0]) ** 2 + (wj + j0 - cell[1]) ** 2 <= r**2
+        out = []
+        for label in set(window[wi[close], wj[close]].tolist()) - {int(labels[cell])}:
+            ii, jj = np.nonzero(labels == label)
+            if ii.size * self.grid.cell_m**2 < self.config.min_region_m2:
+                continue  # a cupboard or the inside of a thick wall
+            c = self.grid.centre(ii, jj)
+            best = int(np.argmin(np.sum((c - c.mean(axis=0)) ** 2, axis=1)))
+            out.append((int(ii[best]), int(jj[best])))
+        return out
+
+    def _rooms(self, floor: int) -> np.ndarray:
+        """The map's regions of a floor with the doors shut (labels per cell, 0 off the floor)."""
+        if floor not in self._room_labels:
+            self._room_labels[floor] = ndimage.label(self.map_free[floor] & ~self.doors[floor])[0]
+        return self._room_labels[floor]
+
+    def _nearest(self, ok: np.ndarray, i: int, j: int, reach: int = 8) -> tuple[int, int] | None:
+        """The cell of ``ok`` nearest (i, j) within ``reach`` cells; ``None`` if there is none."""
+        i0, j0 = max(i - reach, 0), max(j - reach, 0)
+        window = ok[i0 : i + reach + 1, j0 : j + reach + 1]
+        if not window.any():
+            return None
+        wi, wj = np.nonzero(window)
+        k = int(np.argmin((wi + i0 - i) ** 2 + (wj + j0 - j) ** 2))
+        return int(wi[k] + i0), int(wj[k] + j0)
+
+    def _drive_node(self, here: tuple[int, float, float]) -> int:
+        """The drivable cell nearest a robot's place (it stands on a route, so one is next to it)."""
+        floor, x_m, y_m = here
+        cell = self._nearest(self.drive_free[floor], *self.grid.cell(x_m, y_m))
+        if cell is None:
+            raise ValueError(f"explore: ({x_m:.2f}, {y_m:.2f}) on floor {floor} is not near a drivable cell")
+        return self.grid.node(floor, *cell)
 
 
 def route_length_m(route: list[Waypoint]) -> float:

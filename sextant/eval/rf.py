@@ -114,6 +114,8 @@ class Scene:
     """The walls of the map the robots are given (never the world's), for the multi-wall model."""
     slabs: dict[int, FloorSlab] | None = None
     """Where each storey's floor slab is, for the radio (``None``: one floor, or loss per index)."""
+    planner: Explorer | None = None
+    """The robots' route planner on the given map (urban, explored routes): it answers survey requests."""
 
 
 # ------------------------------------------------------------------------------ scenarios
@@ -261,16 +263,20 @@ def building_routes() -> dict[str, list[Waypoint]]:
 
 
 def urban_routes(
-    floors: list[FloorPlan], origin_m: tuple[float, float], rule: str = "explore"
+    floors: list[FloorPlan],
+    origin_m: tuple[float, float],
+    rule: str = "explore",
+    explorer: Explorer | None = None,
 ) -> dict[str, list[Waypoint]]:
-    """The robots' routes in the plant, from its given maps only (see ``eval.explore``)."""
+    """The robots' routes in the plant, from its given maps only (see ``eval.explore``); ``explorer``
+    one already built on ``floors``."""
     ox, oy = origin_m
     if rule == "scripted":
         return {r: [(f, x + ox, y + oy, d) for f, x, y, d in pts] for r, pts in building_routes().items()}
     if rule != "explore":
         raise ValueError(f"routes: unknown rule {rule!r}; choose from {ROUTE_RULES}")
     floor, x, y = ENTRANCE_LOCAL
-    return Explorer(floors, ExploreConfig()).routes((floor, x + ox, y + oy))
+    return (explorer or Explorer(floors, ExploreConfig())).routes((floor, x + ox, y + oy))
 
 
 def route_conditions(rule: str) -> str:
@@ -291,18 +297,20 @@ def scene_urban(seed: int, config: BuildingConfig | None = None, routes: str = "
 
     # The routes see the given maps, and the world only as the robots' lasers find it on arrival.
     plans = [FloorPlan(f.index, f.given, f.world) for f in venue.floors]
+    planner = Explorer(plans, ExploreConfig()) if routes == "explore" else None
     scene = Scene(
         "urban",
         walls,
         {i: z for i, _, z, _ in FLOORS},
         [tx(p) for p in venue.truth["phones"]],
         [tx(a) for a in venue.truth["access_points"]],
-        urban_routes(plans, (ox, oy), routes),
+        urban_routes(plans, (ox, oy), routes, planner),
         venue.truth["gas_sources"],
         4,
         given,
     )
     scene.slabs = building_slabs(venue.truth["rooms"])
+    scene.planner = planner
     return scene
 
 

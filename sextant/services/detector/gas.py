@@ -28,6 +28,16 @@ detection per map room (no longer than ``room_merge_m``), at its strongest readi
 (``sim.co2.GasPlume``) shares the physics the rule relies on (walls hold gas, doors pass it, uniform
 ventilation), but a room mixes there only over about sqrt(diffusivity × decay time), 4 m: a reading in a
 big room depends on how far from the source it is taken, not only on the room's size.
+
+Placing a source in a big room needs readings next to it. Read on the move, the strongest reading is
+placed by the lag, which fits a step (a stop) but not a pass by the source, whose reading peaks soon
+after it; so under ``emission`` a reading that gets part of the way to a detection in a big map room asks
+for a survey (``SurveyRequest`` in ``surveys``, once per room): the robot's explore service answers with a
+sweep of the room, a stop every few metres, and the room's one detection moves to the strongest settled
+reading, next to the source. A detection read in a corridor or a hall (the seed's Alpha runs: gas placed
+5-6 m out of the room it came from) asks instead for a look into the rooms within ``room_radius_m``, and
+a stronger reading in one of them takes the detection in. The detector only asks: a robot without a
+planner that answers drives on.
 """
 
 from __future__ import annotations
@@ -84,6 +94,13 @@ class GasConfig:
     room_merge_m: float = 20.0
     """``emission``: detections in one map room no longer than this are one (moved to its strongest
     reading): a big room's air is over the threshold in places more than ``separation_m`` apart."""
+    survey_fraction: float = 0.5
+    """A reading whose emission estimate reaches this fraction of ``emission_threshold_ppm_m2``, in a
+    map room of at least ``survey_min_area_m2`` (and no longer than ``room_merge_m``), asks for a
+    survey of that room (``GasDetector.surveys``): in a big room the route's strongest reading is
+    not next to the source, the strongest of a stop-and-read sweep is (0 turns the requests off)."""
+    survey_min_area_m2: float = 30.0
+    """Smaller rooms are crossed end to end with a stop at each end already: one look places them."""
 
     def validate(self) -> None:
         if self.threshold_ppm <= 0.0 or self.window < 1 or self.lag_s < 0.0 or self.separation_m <= 0.0:
@@ -97,6 +114,8 @@ class GasConfig:
             raise ValueError(
                 "gas: emission_threshold_ppm_m2, room_radius_m, room_merge_m must be positive; path_lags >= 0"
             )
+        if not 0.0 <= self.survey_fraction <= 1.0 or self.survey_min_area_m2 < 0.0:
+            raise ValueError("gas: survey_fraction must be in [0, 1] and survey_min_area_m2 >= 0")
 
     def __post_init__(self) -> None:
         self.validate()
@@ -110,6 +129,21 @@ class GasDetection:
     peak_ppm: float
     stamp_ns: int
     readings: int = 1
+
+
+@dataclass(frozen=True)
+class SurveyRequest:
+    """The detector asks the robot's explore service to sweep a map room (stop and read across it)
+    before the room's detection is taken as placed; the room is the map's around (x, y) on ``floor``."""
+
+    stamp_ns: int
+    floor: int
+    x_m: float
+    y_m: float
+    emission_ppm_m2: float
+    radius_m: float = 0.0
+    """0: sweep the map room of (x, y); > 0 (a corridor's or a hall's reading): look into every map
+    room within this distance of it, where the air read may have come from."""
 
 
 class PoseTrail:
@@ -174,6 +208,8 @@ class RoomMap:
         """floor -> (grid origin (x, y), room label per cell (rows x, cols y), 0 on walls and doors)."""
         self._extent_m: dict[int, list[float]] = {}
         """floor -> per room label - 1, the longer side of the room's bounding box."""
+        self._room_m2: dict[int, np.ndarray] = {}
+        """floor -> per room label, the room's floor area (m²)."""
         self._areas: dict[tuple[int, int, int, float], float] = {}
         for floor, segments in by_floor.items():
             keep = np.isin(segments.kind, [int(k) for k in ROOM_BARRIERS])
@@ -186,6 +222,7 @@ class RoomMap:
             barrier = _raster(p1, p2, origin, cell_m, (int(shape[0]), int(shape[1])))
             labels, _ = ndimage.label(~barrier)
             self._floors[int(floor)] = (origin, labels)
+            self._room_m2[int(floor)] = np.bincount(labels.ravel()) * cell_m**2
             self._extent_m[int(floor)] = [
                 max(sl[0].stop - sl[0].start, sl[1].stop - sl[1].start) * cell_m
                 for sl in ndimage.find_objects(labels)
@@ -215,6 +252,11 @@ class RoomMap:
             return None
         label = int(labels[i, j])
         return (floor, label) if self._extent_m[floor][label - 1] <= max_extent_m else None
+
+    def room_area_m2(self, room: tuple[int, int]) -> float:
+        """The whole floor area of a room from ``room_of`` (m²)."""
+        floor, label = room
+        return float(self._room_m2[floor][label])
 
     def _area(self, labels: np.ndarray, i: int, j: int, radius_m: float) -> float:
         """The free cells joined to cell (i, j) without leaving the disc: a room's floor around the
@@ -268,6 +310,10 @@ class GasDetector:
         self._recent: deque[tuple[int, float]] = deque()
         """(stamp, smoothed reading) over the last ``background_s``, for the local background."""
         self.detections: list[GasDetection] = []
+        self.surveys: list[SurveyRequest] = []
+        """Rooms this detector asked to have swept, in the order asked (see ``GasConfig.survey_fraction``);
+        each room is asked for once."""
+        self._surveyed: set[tuple[int, int]] = set()
 
     def add_pose(self, stamp_ns: int, position_m: np.ndarray, floor: int) -> None:
         self.trail.add(stamp_ns, float(position_m[0]), float(position_m[1]), float(position_m[2]), floor)
@@ -283,9 +329,47 @@ class GasDetector:
         smoothed, at_ns = self._input_estimate()
         rise_ppm = self._rise(stamp_ns, smoothed)
         where = self.trail.at(at_ns)
-        if where is None or not self._counts(stamp_ns, smoothed, rise_ppm, where[0], where[1]):
+        if where is None:
             return None
+        emission = 0.0
+        if self.config.rule == "emission" and rise_ppm > 0.0:
+            emission = self.emission_ppm_m2(stamp_ns, rise_ppm, where[0], where[1])
+            self._ask_survey(stamp_ns, where[0], where[1], emission)
+        if not self._counts(smoothed, rise_ppm, emission):
+            return None
+        if self.config.rule == "emission" and self._room(where[0], where[1]) is None:
+            self._ask_look_around(stamp_ns, where[0], where[1], emission)
         return self._place(stamp_ns, where[0], where[1], smoothed)
+
+    def _ask_look_around(
+        self, stamp_ns: int, position_m: np.ndarray, floor: int, emission_ppm_m2: float
+    ) -> None:
+        """A detection's reading in a corridor or a hall: ask to look into the rooms around it (once per
+        ``room_radius_m``), whose air it may be, so the detection can move into the room."""
+        radius = self.config.room_radius_m
+        if self.config.survey_fraction <= 0.0 or any(
+            r.radius_m > 0.0 and r.floor == floor and math.dist((r.x_m, r.y_m), position_m[:2]) < radius
+            for r in self.surveys
+        ):
+            return
+        x, y = float(position_m[0]), float(position_m[1])
+        self.surveys.append(SurveyRequest(stamp_ns, floor, x, y, emission_ppm_m2, radius))
+
+    def _ask_survey(self, stamp_ns: int, position_m: np.ndarray, floor: int, emission_ppm_m2: float) -> None:
+        """A survey request for the big map room of a reading that is a good part of the way to a
+        detection, once per room: a sweep finds where in the room the air is strongest."""
+        cfg = self.config
+        floor_ppm_m2 = cfg.survey_fraction * cfg.emission_threshold_ppm_m2
+        if cfg.survey_fraction <= 0.0 or emission_ppm_m2 < floor_ppm_m2:
+            return
+        room = self._room(position_m, floor)
+        if room is None or room in self._surveyed or self.rooms is None:
+            return
+        if self.rooms.room_area_m2(room) < cfg.survey_min_area_m2:
+            return
+        self._surveyed.add(room)
+        x, y = float(position_m[0]), float(position_m[1])
+        self.surveys.append(SurveyRequest(stamp_ns, floor, x, y, emission_ppm_m2))
 
     def _rise(self, stamp_ns: int, smoothed_ppm: float) -> float:
         """The reading above the local background: the median of the robot's own smoothed readings over
@@ -309,18 +393,13 @@ class GasDetector:
         area = min(self.rooms.area_m2(float(p[0]), float(p[1]), f, radius) for p, f in places)
         return rise_ppm * area
 
-    def _counts(
-        self, stamp_ns: int, smoothed_ppm: float, rise_ppm: float, position_m: np.ndarray, floor: int
-    ) -> bool:
-        """Whether this smoothed reading, placed at ``position_m``, is a detection's reading."""
+    def _counts(self, smoothed_ppm: float, rise_ppm: float, emission_ppm_m2: float) -> bool:
+        """Whether this smoothed reading (its rise, its emission estimate) is a detection's reading."""
         if self.config.rule == "threshold":
             return smoothed_ppm >= self.config.threshold_ppm
         if self.config.rule == "rise":
             return rise_ppm >= self.config.rise_margin_ppm
-        if rise_ppm <= 0.0:
-            return False
-        emission = self.emission_ppm_m2(stamp_ns, rise_ppm, position_m, floor)
-        return emission >= self.config.emission_threshold_ppm_m2
+        return rise_ppm > 0.0 and emission_ppm_m2 >= self.config.emission_threshold_ppm_m2
 
     def _input_estimate(self) -> tuple[float, int]:
         """(concentration the sensor was exposed to, the stamp it refers to)."""
@@ -342,16 +421,27 @@ class GasDetector:
             return None
         return self.rooms.room_of(float(position_m[0]), float(position_m[1]), floor, self.config.room_merge_m)
 
+    def _joins(
+        self, det: GasDetection, position_m: np.ndarray, floor: int, room: tuple[int, int] | None
+    ) -> bool:
+        """Whether a reading at ``position_m`` (in map room ``room``) belongs to detection ``det``:
+        within ``separation_m``; under ``emission`` also in the same map room, or within
+        ``room_radius_m`` where one of the two is in a corridor or a hall (whose air is a room's)."""
+        if det.floor != floor:
+            return False
+        dist = float(np.linalg.norm(det.position_m[:2] - position_m[:2]))
+        if dist < self.config.separation_m:
+            return True
+        if self.config.rule != "emission":
+            return False
+        other = self._room(det.position_m, det.floor)
+        return (room is not None and other == room) or (
+            (room is None or other is None) and dist < self.config.room_radius_m
+        )
+
     def _place(self, stamp_ns: int, position_m: np.ndarray, floor: int, ppm: float) -> GasDetection | None:
-        sep_m = self.config.separation_m
         room = self._room(position_m, floor)
-        near = [
-            d for d in self.detections
-            if d.floor == floor and (
-                np.linalg.norm(d.position_m[:2] - position_m[:2]) < sep_m
-                or (room is not None and self._room(d.position_m, d.floor) == room)
-            )
-        ]  # fmt: skip
+        near = [d for d in self.detections if self._joins(d, position_m, floor, room)]
         if not near:
             det = GasDetection(len(self.detections), position_m.copy(), floor, ppm, stamp_ns)
             self.detections.append(det)
