@@ -2,9 +2,9 @@
 
 The plant, routes, noisy-truth poses and lock-step run are those of :mod:`sextant.eval.rf` (urban),
 but the robots are driven one pose at a time (``Follower``), so a route can react to the detector: a
-robot whose gas detector asks for a survey of a big room (``GasDetector.surveys``) gets the sweep its
-route planner answers (``Explorer.survey``) and then goes on with its route (``--no-survey``: the
-requests go unanswered, the routes are driven as planned).
+robot whose gas detector asks for a survey of a big room (a ``SurveyRequest`` on its ``survey``
+stream, as the service sends it) gets the sweep its route planner answers (``Explorer.survey``) and
+then goes on with its route (``--no-survey``: the requests go unanswered, the routes as planned).
 The gas was released ``DriveConfig.start_s`` before the robots set off (``GasPlume.spin_up``); each
 robot's SCD30 (``sim.co2.Co2Sensor``: 2 s interval, 20 s lag, unit offset and gain, noise) reads the
 shared plume at its true position. The base merges gas detections by place and reports at most
@@ -46,11 +46,12 @@ from sextant.eval.rf import (
     pose_message,
     scene_urban,
 )
+from sextant.schemas.estimation_pb2 import SurveyRequest
 from sextant.services.basestation.fusion import FleetFusion, FusionConfig
 from sextant.services.bus import streams as st
 from sextant.services.bus.lockstep import LockstepRunner
 from sextant.services.detector.core import DetectorConfig, DetectorCore
-from sextant.services.detector.gas import RULES, GasDetector, RoomMap
+from sextant.services.detector.gas import RULES, RoomMap
 
 log = logging.getLogger(__name__)
 
@@ -180,7 +181,6 @@ def run_once(
     fusion = FleetFusion(FusionConfig())
     runner = LockstepRunner([*cores.values(), RecordRelay(), fusion])
     sensor = co2_sensor(plume, seed, drive_cfg.antenna_height_m)
-    answered = dict.fromkeys(robots, 0)
     surveys: list[dict[str, Any]] = []
     active = list(robots)
     closest: dict[str, tuple[float, str]] = {}
@@ -192,10 +192,9 @@ def run_once(
                 continue
             approach(closest, scene.gas, r, sample)
             batch = [(st.robot_key(r, "pose"), pose_message(r, sample, 0, noise.white_sigma_m))]
-            for _ in runner.run(batch + sensor(r, sample, 0)):
-                pass
+            asked = [m for _, m in runner.run(batch + sensor(r, sample, 0)) if isinstance(m, SurveyRequest)]
             if survey and scene.planner is not None:
-                surveys += answer_surveys(r, cores[r].gas, followers[r], scene.planner, answered)
+                surveys += answer_surveys(asked, followers, scene.planner)
     result = score(seed, scene.gas, fusion.report()["gas"], time.perf_counter() - wall0, closest)
     result.surveys = surveys
     result.route_m = {r: round(f.driven_m, 1) for r, f in followers.items()}
@@ -215,12 +214,13 @@ def approach(
 
 
 def answer_surveys(
-    robot: str, detector: GasDetector, follower: Follower, planner: Explorer, answered: dict[str, int]
+    requests: list[SurveyRequest], followers: dict[str, Follower], planner: Explorer
 ) -> list[dict[str, Any]]:
-    """The robot's explore service answering its gas detector's new survey requests with sweeps
-    (``answered``: per robot, how many requests it has answered so far)."""
+    """The robots' explore service answering the survey requests their detectors sent (the
+    ``survey`` stream's messages) with sweeps."""
     out = []
-    for req in detector.surveys[answered.get(robot, 0) :]:
+    for req in requests:
+        robot, follower = req.header.robot, followers[req.header.robot]
         sweep = planner.survey((req.floor, req.x_m, req.y_m), follower.here, req.radius_m)
         length_m = follower.detour(sweep)
         out.append({
@@ -228,7 +228,6 @@ def answer_surveys(
             "radius_m": req.radius_m, "stops": sum(1 for w in sweep if w[3] > 0.0),
             "sweep_m": round(length_m, 1),
         })  # fmt: skip
-    answered[robot] = len(detector.surveys)
     return out
 
 
@@ -294,7 +293,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="leave the detectors' survey requests unanswered (routes driven as planned)",
     )
     p.add_argument(
-        "--gas-rule", choices=RULES, default=DetectorConfig().gas_rule, help="detection rule (GasConfig.rule)"
+        "--gas-rule",
+        choices=("auto", *RULES),
+        default=DetectorConfig().gas_rule,
+        help="detection rule (DetectorConfig.gas_rule; auto: emission, the robots have the map's rooms)",
     )
     p.add_argument(
         "--gas-emission-ppm-m2",
@@ -350,6 +352,7 @@ def run(args: argparse.Namespace) -> int:
         plume=PlumeConfig(),
         co2=Co2SensorConfig(),
     )
+    out["conditions"]["gas_rule_in_effect"] = detector.gas(have_rooms=True).rule  # the map's rooms are given
     out["conditions"]["survey"] = (
         "answered: a detector's survey request gets its robot the explore planner's sweep of the map room "
         f"(stops {ExploreConfig().survey_spacing_m} m apart, {ExploreConfig().survey_dwell_s} s each), "

@@ -165,3 +165,23 @@ class ObjectHeatMap(_message.Message):
     height: int
     cells: bytes
     def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., artifact_id: _Optional[str] = ..., floor: _Optional[int] = ..., origin_x: _Optional[float] = ..., origin_y: _Optional[float] = ..., resolution_m: _Optional[float] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., cells: _Optional[bytes] = ...) -> None: ...
+
+class SurveyRequest(_message.Message):
+    __slots__ = ("header", "kind", "floor", "x_m", "y_m", "radius_m", "evidence", "reason")
+    HEADER_FIELD_NUMBER: _ClassVar[int]
+    KIND_FIELD_NUMBER: _ClassVar[int]
+    FLOOR_FIELD_NUMBER: _ClassVar[int]
+    X_M_FIELD_NUMBER: _ClassVar[int]
+    Y_M_FIELD_NUMBER: _ClassVar[int]
+    RADIUS_M_FIELD_NUMBER: _ClassVar[int]
+    EVIDENCE_FIELD_NUMBER: _ClassVar[int]
+    REASON_FIELD_NUMBER: _ClassVar[int]
+    header: _header_pb2.Header
+    kind: DetectionKind
+    floor: int
+    x_m: float
+    y_m: float
+    radius_m: float
+    evidence: float
+    reason: str
+    def __init__(self, header: _Optional[_Union[_header_pb2.Header, _Mapping]] = ..., kind: _Optional[_Union[DetectionKind, str]] = ..., floor: _Optional[int] = ..., x_m: _Optional[float] = ..., y_m: _Optional[float] = ..., radius_m: _Optional[float] = ..., evidence: _Optional[float] = ..., reason: _Optional[str] = ...) -> None: ...

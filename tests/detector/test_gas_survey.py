@@ -15,7 +15,11 @@ from sextant.drivers.sim.co2 import Co2Sensor, Co2SensorConfig, GasPlume, GasSou
 from sextant.drivers.sim.venues.common import feature
 from sextant.eval.explore import ExploreConfig, Explorer, FloorPlan
 from sextant.eval.gas import Follower, answer_surveys
-from sextant.eval.rf import DriveConfig, PoseNoiseConfig, Scene, drive
+from sextant.eval.rf import DriveConfig, PoseNoiseConfig, Scene, drive, pose_message
+from sextant.schemas import DetectionKind
+from sextant.schemas.estimation_pb2 import SurveyRequest as SurveyRequestMessage
+from sextant.services.bus import streams as st
+from sextant.services.detector.core import DetectorConfig, DetectorCore, survey_message
 from sextant.services.detector.gas import GasConfig, GasDetector
 from sextant.world.geometry import Segments
 from sextant.world.map import FeatureKind, Line, WorldMap
@@ -54,7 +58,7 @@ def search(explorer: Explorer, sources: list[GasSource], survey: bool, config: G
     scene = Scene("rooms", {0: Segments.empty()}, {0: 0.0}, [])
     route = explorer.routes(START)["r1"]
     follower = Follower(route, scene, DriveConfig(start_s=3600.0), EXACT_POSES, np.random.default_rng(1))
-    answered: dict[str, int] = {}
+    answered = 0
     tick = 0
     while (pose := follower.step()) is not None:
         stamp, (x, y, _) = int(pose.stamp_ns[0]), pose.truth_m[0]
@@ -63,8 +67,10 @@ def search(explorer: Explorer, sources: list[GasSource], survey: bool, config: G
             reading = sensor.measure(stamp, float(x), float(y), 0, 0.4)
             detector.add_reading(stamp, reading.co2_ppm, reading.valid)
         tick += 1
-        if survey:
-            answer_surveys("r1", detector, follower, explorer, answered)
+        if survey:  # the requests as the detector service sends them
+            asked = [survey_message("r1", req) for req in detector.surveys[answered:]]
+            answered = len(detector.surveys)
+            answer_surveys(asked, {"r1": follower}, explorer)
     return detector
 
 
@@ -165,3 +171,36 @@ def test_a_look_around_stops_once_in_each_room_near_the_reading(explorer) -> Non
     by_big = [(x, y) for _, x, y, dwell in explorer.survey((0, 8.0, 16.3), here, 6.0) if dwell > 0.0]
     assert len(by_big) == 1 and in_big_room(*by_big[0])
     assert explorer.survey((0, 30.0, 16.3), here, 6.0) == []  # no room within 6 m of there
+
+
+def test_the_detector_core_sends_each_request_once_on_the_survey_stream(explorer) -> None:
+    """What the service publishes: one ``SurveyRequest`` per big room, for the robot's driver."""
+    plume = GasPlume([STRONG_BIG], {0: walls(BIG_SMALL_WALLS)}, PlumeConfig())
+    plume.spin_up(3600.0)
+    sensor = Co2Sensor(plume, Co2SensorConfig(), np.random.default_rng(4))
+    core = DetectorCore("r1", DetectorConfig(gas_rule="emission", gas_deconvolve=False), rooms=room_map())
+    scene = Scene("rooms", {0: Segments.empty()}, {0: 0.0}, [])
+    route = explorer.routes(START)["r1"]
+    follower = Follower(route, scene, DriveConfig(start_s=3600.0), EXACT_POSES, np.random.default_rng(1))
+    sent = []
+    for tick, pose in enumerate(iter(follower.step, None)):
+        out = core.handle("sx/r1/pose", pose_message("r1", pose, 0, 0.0))
+        if tick % 10 == 0:
+            x, y, _ = pose.truth_m[0]
+            reading = sensor.measure(int(pose.stamp_ns[0]), float(x), float(y), 0, 0.4)
+            reading.header.robot = "r1"
+            out += core.handle("sx/r1/co2", reading)
+        sent += [o.msg for o in out if o.stream == "survey"]
+    [request] = sent
+    assert isinstance(request, SurveyRequestMessage) and st.stream("survey").record
+    assert (request.header.robot, request.kind, request.floor) == ("r1", DetectionKind.DETECTION_KIND_GAS, 0)
+    assert in_big_room(request.x_m, request.y_m) and request.radius_m == 0.0
+    assert request.evidence > 0 and "sweep the room at" in request.reason
+
+
+def test_the_default_rule_is_emission_where_the_maps_rooms_are_known() -> None:
+    assert DetectorConfig().gas_rule == "auto"
+    assert DetectorCore("r1").gas.config.rule == "threshold"  # no map: the reading alone
+    assert DetectorCore("r1", rooms=room_map()).gas.config.rule == "emission"
+    with pytest.raises(ValueError, match="gas_rule: 'peak' is not one of auto, threshold"):
+        DetectorConfig(gas_rule="peak").validate()

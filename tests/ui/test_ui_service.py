@@ -34,6 +34,8 @@ from sextant.schemas import (
 from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
 from sextant.services.bus import streams as st
 from sextant.services.bus.session import Bus, BusConfig
+from sextant.services.detector.core import survey_message
+from sextant.services.detector.gas import SurveyRequest as GasSurvey
 from sextant.services.ui import accounts as acc
 from tests.conftest import free_port, read_line_with, wait_for
 from tests.ui.client import LiveView, PageClient, UpgradeRefused
@@ -176,6 +178,15 @@ def test_an_operator_sees_several_robots_and_commands_them(start_ui, accounts: P
         )  # fmt: skip
         assert live.get("fleet", "messages")[0]["text"] == "battery at 18 %"
         assert live.get("fleet", "messages")[0]["severity"] == "warning"
+        survey = survey_message("r2", GasSurvey(stamp_ns=5, floor=1, x_m=4.0, y_m=6.0, emission_ppm_m2=2400))
+        _until(
+            lambda: live.get("fleet", "messages")[0]["code"] == "survey",
+            lambda: bus.put(st.base_record_key("r2", "survey"), survey, st.RECORD),
+            "r2's survey request",
+        )
+        shown = live.get("fleet", "messages")[0]
+        assert (shown["robot"], shown["severity"], shown["text"]) == ("r2", "info", survey.reason)
+        assert "sweep the room at (4.0, 6.0) m on floor 1" in shown["text"]
 
         ok = page.command({"robot": "r2", "action": "start", "job": "hall-b"})
         assert ok == (200, {"ok": True, "message": "start sent to r2 (job hall-b)"})

@@ -92,6 +92,8 @@ STREAMS: dict[str, Stream] = {
         # one key carries all artifacts, a late page has them all within one round)
         Stream("heatmap", s.estimation_pb2.ObjectHeatMap, Qos(priority="DATA_LOW", queue=8)),
         Stream("detection", s.Detection, RECORD, record=True),
+        # detector: sweep this room before the detection is placed (gas read on the move, big room)
+        Stream("survey", s.estimation_pb2.SurveyRequest, RECORD, record=True),
         Stream("mark", s.MarkResult, RECORD, record=True),
         Stream("mission", s.MissionStatus, RECORD, record=True),
         Stream("alert", s.Alert, RECORD, record=True),

@@ -19,9 +19,18 @@ import numpy as np
 from google.protobuf.message import Message
 
 from sextant.schemas import Co2Reading, Detection, DetectionKind, PoseEstimate, PoseStatus, WifiScan
+from sextant.schemas.estimation_pb2 import SurveyRequest as SurveyRequestMessage
 from sextant.services.bus import streams as st
 from sextant.services.bus.core import Output
-from sextant.services.detector.gas import GasConfig, GasDetection, GasDetector, PoseTrail, RoomMap
+from sextant.services.detector.gas import RULES as GAS_RULES
+from sextant.services.detector.gas import (
+    GasConfig,
+    GasDetection,
+    GasDetector,
+    PoseTrail,
+    RoomMap,
+    SurveyRequest,
+)
 from sextant.services.detector.lateration import Estimate, LaterationConfig, RobustLaterator
 from sextant.services.detector.objectmap import ObjectMap, ObjectMapConfig
 from sextant.services.detector.pathloss import PathLossModel, calibrate
@@ -75,16 +84,17 @@ class DetectorConfig:
     been best: inverting the 20 s lag from a five-sample slope amplifies the noise of a short look."""
     gas_deconvolve: bool = False
     """Invert the SCD30's lag before the threshold (``GasConfig.deconvolve``)."""
-    gas_rule: str = "threshold"
-    """``threshold`` (``gas_threshold_ppm``) or ``rise`` (``gas_rise_margin_ppm`` above the robot's
-    local background over ``gas_background_s``; ``GasConfig.rule``). Threshold by default: in the
-    urban plant a weak decoy in a small room rises higher above its background than a real source in
-    a large room (tuning seeds 5-14, ``eval gas --gas-rule``: rise 200 ppm scored 22 of 30 sources with
-    24 false reports; the threshold 17 of 30 with none), and the targets allow no false detection.
-    ``emission`` (``gas_emission_threshold_ppm_m2``, needs ``maps``) separates real sources from decoys
-    on its estimate, but its detections in big rooms often land more than 5 m from the source (seeds
-    5-14: 24 of 30 scored, 8 false; with a 4 m radius and 3500 ppm·m² 23 and 4), so it is not the
-    default either."""
+    gas_rule: str = "auto"
+    """``auto`` (default): ``emission`` where the robot has the map's rooms (``maps``), else
+    ``threshold``. ``threshold``: ``gas_threshold_ppm``. ``rise``: ``gas_rise_margin_ppm`` above the
+    robot's local background over ``gas_background_s``. ``emission``: the rise times the map room's
+    floor area (``gas_emission_threshold_ppm_m2``), which tells a real source in a big room from a weak
+    decoy in a small one (a reading alone cannot: the decoy's small room reads higher); in a big room it
+    asks for a survey (``SurveyRequest`` on the ``survey`` stream) so the room's detection is placed at
+    its strongest settled reading. ``sextant eval gas`` (surveys answered by the robots' planner):
+    emission 27/30 scored, 0 false on tuning seeds 5-14, 8/9, 0 false on seeds 1000-1002; threshold
+    17/30 and 5/9, 0 false; emission with the requests unanswered (``--no-survey``) 26/30 with 4 false
+    and 7/9 with 2 false: a robot whose driver ignores the requests should run ``threshold``."""
     gas_rise_margin_ppm: float = 200.0
     gas_background_s: float = 300.0
     gas_emission_threshold_ppm_m2: float = 4700.0
@@ -115,7 +125,9 @@ class DetectorConfig:
         if self.max_report_sigma_m <= 0.0:
             raise ValueError("max_report_sigma_m must be positive")
         PathLossModel(self.rssi_at_1m_dbm, self.path_loss_exponent, self.sigma_db)
-        self.gas()
+        if self.gas_rule not in (*GAS_RULES, "auto"):
+            raise ValueError(f"gas_rule: {self.gas_rule!r} is not one of auto, {', '.join(GAS_RULES)}")
+        self.gas(self.gas_rule == "emission")
         for t in self.known_transmitters:
             KnownTransmitter(**t)
         for floor in self.maps:
@@ -133,14 +145,18 @@ class DetectorConfig:
     def model(self) -> PathLossModel:
         return PathLossModel(self.rssi_at_1m_dbm, self.path_loss_exponent, self.sigma_db)
 
-    def gas(self) -> GasConfig:
+    def gas(self, have_rooms: bool = False) -> GasConfig:
+        """The gas detector's settings; ``auto`` is ``emission`` when the map's rooms are at hand."""
+        rule = self.gas_rule
+        if rule == "auto":
+            rule = "emission" if have_rooms else "threshold"
         return GasConfig(
             self.gas_threshold_ppm,
             self.gas_window,
             self.gas_lag_s,
             self.gas_separation_m,
             deconvolve=self.gas_deconvolve,
-            rule=self.gas_rule,
+            rule=rule,
             rise_margin_ppm=self.gas_rise_margin_ppm,
             background_s=self.gas_background_s,
             emission_threshold_ppm_m2=self.gas_emission_threshold_ppm_m2,
@@ -208,6 +224,21 @@ def gas_detection_of(robot: str, stamp_ns: int, g: GasDetection) -> Detection:
     return det
 
 
+def survey_message(robot: str, req: SurveyRequest) -> SurveyRequestMessage:
+    """The gas detector's request to sweep a room (or the rooms near a corridor reading), as sent."""
+    msg = SurveyRequestMessage(
+        kind=DetectionKind.DETECTION_KIND_GAS, floor=req.floor, x_m=req.x_m, y_m=req.y_m
+    )
+    msg.header.stamp_ns, msg.header.robot, msg.header.frame_id = req.stamp_ns, robot, "map"
+    msg.radius_m, msg.evidence = req.radius_m, req.emission_ppm_m2
+    where = f"the rooms within {req.radius_m:.0f} m of" if req.radius_m > 0 else "the room at"
+    msg.reason = (
+        f"CO2 rising ({req.emission_ppm_m2:.0f} ppm*m^2): sweep {where} ({req.x_m:.1f}, {req.y_m:.1f}) m "
+        f"on floor {req.floor} before the detection is placed"
+    )
+    return msg
+
+
 class DetectorCore:
     """See the module docstring."""
 
@@ -226,14 +257,15 @@ class DetectorCore:
         self.model = self.config.model()
         self.tracks: dict[str, Track] = {}
         self.trail = PoseTrail(120.0)
-        if rooms is None and self.config.gas_rule == "emission":
+        if rooms is None and self.config.gas_rule in ("emission", "auto"):
             rooms = self.config.room_map()  # the map's rooms, for the emission rule's areas
-        self.gas = GasDetector(self.config.gas(), rooms)
+        self.gas = GasDetector(self.config.gas(rooms is not None), rooms)
         self.known = {t["bssid"].lower(): KnownTransmitter(**t) for t in self.config.known_transmitters}
         self._cal_d: list[float] = []
         self._cal_rssi: list[float] = []
         self._cal_new = 0
         self._pose_ok = True
+        self._surveys_sent = 0
         self._ssid = re.compile(self.config.ssid_pattern)
         self._bssid = re.compile(self.config.bssid_pattern) if self.config.bssid_pattern else None
         self.counters: dict[str, int] = {}
@@ -361,9 +393,12 @@ class DetectorCore:
         if not self._pose_ok:
             return []
         moved = self.gas.add_reading(reading.header.stamp_ns, reading.co2_ppm, reading.valid)
-        if moved is None:
-            return []
-        return [Output("detection", gas_detection_of(self.robot, reading.header.stamp_ns, moved))]
+        asked = self.gas.surveys[self._surveys_sent :]
+        self._surveys_sent = len(self.gas.surveys)
+        out = [Output("survey", survey_message(self.robot, req)) for req in asked]
+        if moved is not None:
+            out.append(Output("detection", gas_detection_of(self.robot, reading.header.stamp_ns, moved)))
+        return out
 
     def refine(self, stamp_ns: int) -> list[Output]:
         """The full restart search of every track with data new since its last one, and its

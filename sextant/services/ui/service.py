@@ -48,7 +48,7 @@ from sextant.schemas import (
     PoseEstimate,
     Severity,
 )
-from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
+from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap, SurveyRequest
 from sextant.services.bus import streams as st
 from sextant.services.bus.config import ConfigError
 from sextant.services.bus.shell import ServiceContext
@@ -171,6 +171,7 @@ class Ui:
         records: dict[str, tuple[type[Message], Callable[[str, Any], None]]] = {
             "mark": (MarkResult, view.on_mark), "mission": (MissionStatus, view.on_mission),
             "alert": (Alert, view.on_alert), "detection": (Detection, view.on_detection),
+            "survey": (SurveyRequest, view.on_survey),
         }  # fmt: skip
         for stream, (typ, fn) in records.items():  # sx/base/records/<robot>/<stream>
             bus.subscribe(st.base_record_key("*", stream), self._on(fn, 3), typ, st.RECORD)

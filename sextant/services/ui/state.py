@@ -26,7 +26,7 @@ from sextant.schemas import (
     PoseStatus,
     Severity,
 )
-from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap
+from sextant.schemas.estimation_pb2 import GlobalInitResult, ObjectHeatMap, SurveyRequest
 
 CHI2_2DOF_95 = 5.991
 """Squared Mahalanobis radius of the 95 % ellipse of a 2-D Gaussian."""
@@ -122,6 +122,14 @@ class FleetView:
         self.messages.appendleft({
             "robot": robot, "code": alert.code, "text": alert.text, "stamp_ns": alert.header.stamp_ns,
             "severity": Severity.Name(alert.severity).removeprefix("SEVERITY_").lower(),
+        })  # fmt: skip
+        self._touch("fleet")
+
+    def on_survey(self, robot: str, request: SurveyRequest) -> None:
+        """A detector asks for a place to be swept (gas rising in a big room): the operator sees it."""
+        self.messages.appendleft({
+            "robot": robot, "code": "survey", "text": request.reason or "survey requested",
+            "stamp_ns": request.header.stamp_ns, "severity": "info",
         })  # fmt: skip
         self._touch("fleet")
 
