@@ -83,3 +83,26 @@ def test_an_open_height_is_put_on_the_storey_that_hears_the_phone_best() -> None
     # No weight on the strongest storey yet: the mean of all receivers.
     unweighted = np.array([1.0, 1.0, 1.0, 0.0, 0.0])
     assert storey_height(z, unweighted, floors, np.array([-70.0] * 3 + [-50.0] * 2)) == pytest.approx(0.4)
+
+
+def _grid_run(step_m: float = 0.25) -> np.ndarray:
+    """Three parallel 24 m passes 6 m apart, the receivers 0.5 m up (a robot crossing a big room)."""
+    s = np.arange(0.0, 24.0, step_m)
+    passes = [np.column_stack([s, np.full_like(s, y), np.full_like(s, 0.5)]) for y in (0.0, 6.0, 12.0)]
+    return np.concatenate(passes)
+
+
+@pytest.mark.parametrize(("path", "seed"), [(l_shape(20.0, 0.25), 8), (_grid_run(), 11)])
+def test_the_height_profile_keeps_a_high_phones_own_basin(path: np.ndarray, seed: int) -> None:
+    """A phone 7.5 m up heard from 0.5 m: each fixed-height fit started only from the current (low)
+    solution stays in its basin, and the heights near the phone's own looked ruled out; fitting each
+    height also from its neighbour's fit keeps the true height inside the range the data allow."""
+    phone = np.array([13.0, 6.5, 7.5])
+    samples, a = scan_run(path, tuple(phone), seed=seed)
+    lat = _fed(samples, a, LaterationConfig())
+    lat.refine()
+    est = lat.estimate()
+    assert est is not None and est.height_range_m is not None
+    lo, hi = est.height_range_m
+    assert lo <= 1.0 and hi >= phone[2]
+    assert 2.0 * np.sqrt(est.covariance_m2[2, 2]) >= abs(phone[2] - est.position_m[2])

@@ -7,7 +7,8 @@ Two estimators on the same chunked data:
   ``sqrt(c) / r``. Kept as it was, including its failure in straight hallways.
 * :class:`RobustLaterator` — Sextant's: nonlinear least squares on the signal model itself
   (``rssi = a - 10 n log10 d``) over position and exponent, a Huber kernel against reflections and
-  blocked paths, priors on ``n`` and height, the covariance from the information matrix, and an
+  blocked paths, priors on ``n`` and height, a loss per map wall and per floor slab between the
+  storeys the track was heard from (:class:`Storeys`), the covariance from the information matrix, and an
   incremental update (a chunk's statistics change, then a couple of Gauss-Newton steps warm-started from
   the last solution) so every measurement updates the estimate. It detects degenerate geometry
   (receiver positions on a line) and then reports the two mirror solutions instead of a false point.
@@ -34,7 +35,10 @@ N_PARAMS = 6  # x, y, z, n, o (RSSI offset from the model's a: transmit power, a
 MAX_STEP_M = 3.0  # a windowed Newton step moves the position at most this far
 EXPONENT_RANGE = (1.5, 6.0)
 OFFSET_MAX_DB = 3.0  # reflections and a louder handset than ``a`` add a little; walls take a lot
-WALL_LOSS_RANGE_DB = (0.0, 20.0)
+WALL_LOSS_RANGE_DB = (3.0, 20.0)
+"""A wall on the map costs at least this much (plasterboard at 2.4 GHz, ~3 dB; block and concrete more).
+Free walls let a far phone explain weak readings by distance alone: on tuning room seeds 15-74 the
+estimate went behind the room, in the quadrant no route saw, with the wall loss at 0 (4 misses of 60)."""
 CROSSING_REUSE_M = 0.25  # a chunk's wall count is recounted once the estimate moved this far
 RESEED_MARGIN = 2.0  # Huber cost units a multi-start must win by to replace the current solution
 REFINE_ITERATIONS = 10  # Gauss-Newton steps per start of the full restart (``refine``)
@@ -43,6 +47,7 @@ REFINE_MARGIN_M = 8.0  # the scan reaches this far beyond the receivers
 REFINE_STARTS = 4  # distinct best scan points polished (at least 4 m apart)
 HEIGHT_SPAN_M = 12.0  # the height profile looks this far above the lowest receiver
 HEIGHT_STEP_M = 1.0
+PROFILE_ITERATIONS = 6  # Gauss-Newton steps per start of a fixed-height fit
 HEIGHT_DELTA_COST = 2.0  # heights within this much Huber cost (2 sigma, one parameter) fit as well
 HEIGHT_DECIDED_M = 4.0  # a range no wider than this: the data place the height
 HEIGHT_OFF_STOREY_M = 1.5  # a range starting this far above the storey's receivers moves the phone off it
@@ -86,6 +91,12 @@ class LaterationConfig:
     """The multi-start runs on at most this many chunks (evenly spread over the data)."""
     max_chunk_weight: float = 8.0
     """Weight of a chunk is sqrt(count) (the seed's diminishing returns), capped here."""
+    slab_loss_db: float = 15.0
+    """Loss of a floor slab between a receiver and the phone (ITU-R P.1238, offices: 15 dB for one
+    floor). A track heard from several storeys knows their slabs: see :class:`Storeys`."""
+    antenna_height_m: float = 0.4
+    """The receiving antenna above the floor it drives on: a storey's slab lies this far below its
+    receivers."""
 
     def validate(self) -> None:
         if self.chunk_m <= 0.0 or self.huber_k <= 0.0:
@@ -97,6 +108,8 @@ class LaterationConfig:
             raise ValueError("iterations_per_update, reseed_every, reseed_work_per_update must be >= 1")
         if self.window_chunks < 8 or self.reseed_chunks < 8:
             raise ValueError("window_chunks and reseed_chunks must be >= 8")
+        if self.slab_loss_db < 0.0 or self.antenna_height_m < 0.0:
+            raise ValueError("slab_loss_db and antenna_height_m must be >= 0")
 
     def __post_init__(self) -> None:
         self.validate()
@@ -137,6 +150,8 @@ class ChunkStore:
         self.count = np.zeros(capacity)
         self.floor = np.zeros(capacity, int)
         self.keys = np.zeros((capacity, 3))
+        self.per_floor: dict[int, list[float]] = {}
+        """Per floor: sum of receiver heights, count, min x, min y, max x, max y (every measurement)."""
 
     def add(self, position_m: np.ndarray, floor: int, rssi_dbm: float, distance_m: float) -> int:
         cell = (*tuple(int(v) for v in np.floor(position_m / self.chunk_m)), int(floor))
@@ -147,7 +162,18 @@ class ChunkStore:
         self.sum_rssi[i] += rssi_dbm
         self.sum_dist[i] += distance_m
         self.count[i] += 1.0
+        self._floor_stats(position_m, int(floor))
         return i
+
+    def _floor_stats(self, position_m: np.ndarray, floor: int) -> None:
+        x, y, z = float(position_m[0]), float(position_m[1]), float(position_m[2])
+        st = self.per_floor.get(floor)
+        if st is None:
+            self.per_floor[floor] = [z, 1.0, x, y, x, y]
+            return
+        st[0] += z
+        st[1] += 1.0
+        st[2], st[3], st[4], st[5] = min(st[2], x), min(st[3], y), max(st[4], x), max(st[5], y)
 
     def _append(self, cell: tuple[int, ...]) -> int:
         if self.size == self.count.size:
@@ -221,6 +247,43 @@ def huber_cost(f: np.ndarray, k: float) -> float:
     return float(np.sum(np.where(a <= k, 0.5 * a * a, k * a - 0.5 * k * k)))
 
 
+SLAB_MARGIN_M = 1.0  # a storey's slab reaches this far beyond where its receivers went
+
+
+@dataclass(frozen=True)
+class Storeys:
+    """The storeys a track was heard from: each one's slab (its receivers' mean height less the
+    antenna's) and the box its receivers drove over, where the slab is at least. A straight path from
+    the phone to a receiver that passes a slab's height inside its box pays ``loss_db``; a deck that
+    does not reach over a room is not charged for a phone high in that room."""
+
+    elevation_m: np.ndarray  # (S,)
+    lo_xy: np.ndarray  # (S, 2)
+    hi_xy: np.ndarray  # (S, 2)
+    loss_db: float
+
+    @staticmethod
+    def of(chunks: ChunkStore, antenna_height_m: float, loss_db: float) -> Storeys | None:
+        """``None`` unless receivers stood on at least two storeys (one storey knows no slab)."""
+        if len(chunks.per_floor) < 2 or loss_db == 0.0:
+            return None
+        st = np.array(list(chunks.per_floor.values()))
+        elevation_m = st[:, 0] / st[:, 1] - antenna_height_m
+        return Storeys(elevation_m, st[:, 2:4] - SLAB_MARGIN_M, st[:, 4:6] + SLAB_MARGIN_M, loss_db)
+
+    def loss(self, theta: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Slab loss (dB) of the path from the phone at θ to each receiver ``q`` (N, 3)."""
+        out = np.zeros(q.shape[0])
+        z, dz = theta[2], theta[2] - q[:, 2]
+        safe = np.where(np.abs(dz) > 1e-9, dz, 1.0)
+        for e, lo, hi in zip(self.elevation_m, self.lo_xy, self.hi_xy, strict=True):
+            through = (np.minimum(z, q[:, 2]) < e) & (e < np.maximum(z, q[:, 2]))
+            t = (e - q[:, 2]) / safe
+            at = q[:, :2] + t[:, None] * (theta[:2] - q[:, :2])
+            out += through & np.all((at >= lo) & (at <= hi), axis=1)
+        return out * self.loss_db
+
+
 @dataclass(frozen=True)
 class Problem:
     """The chunked data and priors of one solve: everything ``residuals`` needs, nothing else."""
@@ -240,6 +303,7 @@ class Problem:
     floor: np.ndarray | None = None  # (N,) floor of each chunk, for the wall counts
     w0_db: float = 6.0
     sigma_w_db: float = 3.0
+    storeys: Storeys | None = None
     _memo: dict[tuple[float, float], np.ndarray] = field(default_factory=dict, compare=False, repr=False)
 
     def crossings(self, theta: np.ndarray) -> np.ndarray:
@@ -262,6 +326,8 @@ def residuals(theta: np.ndarray, p: Problem) -> np.ndarray:
     n = theta[3] if p.fit_exponent else p.n0
     predicted = p.a_dbm + (theta[4] if p.fit_offset else 0.0) - 5.0 * n * np.log10(d2)
     predicted = predicted - theta[5] * p.crossings(theta)
+    if p.storeys is not None:
+        predicted = predicted - p.storeys.loss(theta, p.q)
     return np.concatenate([
         (p.rssi - predicted) * p.scale,
         [(theta[3] - p.n0) / p.sigma_n, (theta[2] - p.z0_m) / p.sigma_z_m, theta[4] / p.sigma_o_db,
@@ -481,6 +547,7 @@ class RobustLaterator:
 
     def add(self, position_m: np.ndarray, floor: int, rssi_dbm: float) -> None:
         """Take one measurement and update the estimate (see :class:`LinearisedTerms`)."""
+        meter = WorkMeter(self.walls)
         i = self.chunks.add(np.asarray(position_m, float), floor, float(rssi_dbm), 0.0)
         if i < len(self._crossed_at):
             self._crossed_at[i] = np.inf
@@ -495,7 +562,7 @@ class RobustLaterator:
             self._exact_update()
         else:
             self._windowed_update(i)
-        self._step_reseed()
+        self._step_reseed(meter.take())
         n = self.chunks.size
         self._theta = fold_height(self._theta, self.terms.moment_q[:n, 2], self._prior_problem().z0_m)
 
@@ -541,6 +608,9 @@ class RobustLaterator:
         offset = theta[4] if self.config.estimate_offset else 0.0
         crossed = self._crossings(theta, q, idx)
         predicted = self.model.rssi_at_1m_dbm + offset - 5.0 * n * np.log10(d2) - theta[5] * crossed
+        storeys = self._storeys()
+        if storeys is not None:
+            predicted = predicted - storeys.loss(theta, q)
         f = (rssi - predicted) * scale
         jac = np.zeros((idx.size, N_PARAMS))
         jac[:, :3] = (scale * (10.0 * n / LN10) / d2)[:, None] * delta
@@ -618,17 +688,20 @@ class RobustLaterator:
 
     # -- the multi-start, spread over updates ------------------------------------------------------
 
-    def _step_reseed(self) -> None:
+    def _step_reseed(self, counted: int = 0) -> None:
         """Every ``reseed_every`` updates a multi-start on a bounded subsample, spread over updates:
-        each update runs it for at most one start and ``reseed_work_per_update`` of wall counting.
-        A start that explains the subsample clearly better than the current solution replaces it."""
+        each update runs it for at most one start and ``reseed_work_per_update`` of wall counting, less
+        what the update's own recounting (``counted``) already took (an estimate still moving recounts
+        its window), so the update's total stays bounded. A start that explains the subsample clearly
+        better than the current solution replaces it."""
         if self._reseed_job is None:
             if self._since_reseed < self.config.reseed_every:
                 return
             self._since_reseed = 0
             self._reseed_job = self._reseed()
         spread = self.chunks.size > self.config.reseed_chunks
-        budget, spent, last = self.config.reseed_work_per_update if spread else 2**62, 0, 0
+        share = max(self.config.reseed_work_per_update - counted, 0)
+        budget, spent, last = share if spread else 2**62, 0, 0
         while spent + last <= budget:  # the next count will cost about what the last one did
             try:
                 last = next(self._reseed_job)
@@ -680,8 +753,11 @@ class RobustLaterator:
             else self._height_anchor, self.config.height_prior_sigma_m,
             self.config.estimate_exponent, self.config.offset_prior_sigma_db, self.config.estimate_offset,
             self.walls, self.chunks.floor[idx], self.config.wall_loss_prior_db,
-            self.config.wall_loss_prior_sigma_db,
+            self.config.wall_loss_prior_sigma_db, self._storeys(),
         )  # fmt: skip
+
+    def _storeys(self) -> Storeys | None:
+        return Storeys.of(self.chunks, self.config.antenna_height_m, self.config.slab_loss_db)
 
     def seeds(self, problem: Problem) -> list[np.ndarray]:
         """Start points: the current solution, and around the strongest chunk (with its mirror)."""
@@ -769,21 +845,40 @@ class RobustLaterator:
         variance is widened to cover the range: receivers all at one height leave the height unknown
         within a wide range, not known to be the receivers'."""
         assert self._theta is not None
-        k, base = self.config.huber_k, float(p.q[:, 2].min())
+        base = float(p.q[:, 2].min())
         heights = base + np.arange(0.0, HEIGHT_SPAN_M + 1e-9, HEIGHT_STEP_M)
-        fits = []
-        for z in heights:
-            fixed = dataclasses.replace(p, z0_m=float(z), sigma_z_m=0.01, _memo={})
-            start = self._theta.copy()
-            start[2] = z
-            theta, cost = gauss_newton(start, fixed, k, 6)
-            fits.append((cost - 0.5 * ((theta[2] - z) / 0.01) ** 2, theta))
+        fits = self._profile_fits(p, heights)
         costs = np.array([c for c, _ in fits])
         dof = max(self.chunks.size + 4 - N_PARAMS, 1)
         spread = max(1.0, 2.0 * float(costs.min()) / dof)
         near = heights[costs <= costs.min() + HEIGHT_DELTA_COST * spread]
         top = float(near.max()) + 0.5 * HEIGHT_STEP_M * (near.max() < heights[-1])
         return (float(near.min()), top), fits[int(np.argmin(costs))][1]
+
+    def _profile_fits(self, p: Problem, heights: np.ndarray) -> list[tuple[float, np.ndarray]]:
+        """(cost without the height's pin, θ) of the best fit at each fixed height: started from the
+        current solution and, sweeping up then down, from the neighbouring height's fit. One start
+        alone stays in the basin of the current height: a second basin (a phone high in a room, or on
+        the floor with a weaker offset) then looked ruled out (tuning urban seed 7: a range 0.4-1.9 m
+        decided for a phone 7.5 m up whose own basin, 6-7 m, fits within 0.4 cost units)."""
+        k = self.config.huber_k
+        assert self._theta is not None
+
+        def fit(z: float, start: np.ndarray) -> tuple[float, np.ndarray]:
+            fixed = dataclasses.replace(p, z0_m=z, sigma_z_m=0.01, _memo={})
+            theta = start.copy()
+            theta[2] = z
+            theta, cost = gauss_newton(theta, fixed, k, PROFILE_ITERATIONS)
+            return cost - 0.5 * ((theta[2] - z) / 0.01) ** 2, theta
+
+        fits = [fit(float(z), self._theta) for z in heights]
+        for order in (range(1, len(heights)), range(len(heights) - 2, -1, -1)):
+            for i in order:
+                prev = fits[i - 1] if order.step == 1 else fits[i + 1]
+                trial = fit(float(heights[i]), prev[1])
+                if trial[0] < fits[i][0]:
+                    fits[i] = trial
+        return fits
 
     def _scan_starts(self, p: Problem) -> list[np.ndarray]:
         """The ``REFINE_STARTS`` best points of a ``REFINE_SCAN_M`` grid over the receivers' area
