@@ -260,3 +260,29 @@ def test_localised_but_over_the_gate_it_fails_over_instead_of_looking_around():
     feed.cycle(int(3.0 * 20))
     assert core._attempt is not None and core._attempt.number == 2  # the opposite direction
     assert core.retries == {"not settled": 1}
+
+
+def test_turn_settings_must_be_positive():
+    for key in ("turn_radps", "turn_decel_radps2", "look_radps"):
+        try:
+            MissionConfig(**{key: 0.0}).validate()
+        except ValueError as e:
+            assert key in str(e)
+        else:
+            raise AssertionError(f"{key} = 0 was accepted")
+
+
+def test_a_turn_in_place_brakes_into_the_heading():
+    """Standing at the run-up start, the robot turns at full rate far from the line's heading and
+    slows so as to stop on it (no proportional creep over the last degrees)."""
+    rates = []
+    for yaw_deg in (90.0, 2.0):
+        core = MissionCore(R, MissionConfig(turn_radps=1.2, turn_decel_radps2=1.2), _points(), "job")
+        feed = Feed(core, *RUNUP_START)
+        feed.yaw_rad = math.radians(yaw_deg)
+        core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+        feed.cycle(3)
+        assert core.phase == Phase.ALIGN
+        rates.append(_streams(feed.cycle(1), "cmd_vel")[-1].angular_radps)
+    assert rates[0] == -1.2
+    assert -0.4 < rates[1] < -0.2  # sqrt(2 * 1.2 rad/s^2 * 2 deg) = 0.29 rad/s, towards the heading

@@ -14,8 +14,16 @@ import pytest
 
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
-from sextant.eval.marking import NoisyTruthPose, mark_errors_m, metrics, run_mission, verdicts
+from sextant.eval.marking import (
+    NoisyTruthPose,
+    mark_errors_m,
+    metrics,
+    operator_start,
+    run_mission,
+    verdicts,
+)
 from sextant.services.mission.core import MissionConfig
+from sextant.services.mission.marking import MarkingConfig, run_up
 from sextant.world.mission import first_coords, read_mission
 
 
@@ -78,7 +86,8 @@ def test_points_on_one_line_are_entered_moving_and_sooner(hall: Path):
         assert np.hypot(errors[:, 0], errors[:, 1]).max() < 0.015
     assert flying.core is not None and standing.core is not None
     assert "align" not in flying.core.time_s and "settle" not in flying.core.time_s  # never stopped
-    assert flying.mission_time_s < standing.mission_time_s - 4 * 1.0, (
+    # Stopping at each start costs the braking to a stop and the start from it (~0.6 s a point).
+    assert flying.mission_time_s < standing.mission_time_s - 4 * 0.5, (
         flying.core.time_s,
         standing.core.time_s,
     )
@@ -123,3 +132,35 @@ def test_a_fair_cut_by_the_time_limit_misses_the_time_target():
     assert cut.startswith("MISSED") and "not finished" in cut
     done = verdicts({"mission_time_s": 9000.0, "finished": True}, full=True)["mission_time_s"]
     assert done.startswith("met")
+
+
+def test_a_standing_start_runs_up_faster_and_still_prints_at_print_speed(hall: Path):
+    """Standing aligned at the run-up start, the robot brakes into print speed ``flying_settle_m``
+    before the first print instead of crawling the whole settle distance at print speed."""
+    points = first_coords(read_mission(hall / "mission.xml"), 3)
+    crawl = MissionConfig(flying_start=False, standing_brake_in=False)
+    slow = run_mission(hall, points, config=crawl, seed=5, time_limit_s=600)
+    fast = run_mission(hall, points, config=MissionConfig(flying_start=False), seed=5, time_limit_s=600)
+    for run in (slow, fast):
+        assert metrics(run)["points_marked"] == 3, [r.failure_reason for r in run.results]
+        errors = np.array(list(mark_errors_m(run).values()))
+        assert np.hypot(errors[:, 0], errors[:, 1]).max() < 0.015, errors
+    assert slow.core is not None and fast.core is not None
+    # The crawl covers the settle distance at 0.15 m/s; braking in saves ~1 s of each run-up.
+    assert fast.core.time_s["runup"] < slow.core.time_s["runup"] - 3 * 0.8, (
+        fast.core.time_s,
+        slow.core.time_s,
+    )
+
+
+def test_a_quarter_turn_in_place_stops_on_the_heading_without_creeping(hall: Path):
+    """Started a quarter turn off its first run-up, the robot turns at full rate and brakes onto the
+    line's heading: about 2.2 s with the base's acceleration, not a proportional crawl (~3 s)."""
+    points = first_coords(read_mission(hall / "mission.xml"), 1)
+    yaw_rad = operator_start(points)[2]
+    point = next(p for p in points if p.is_coord)
+    start_m = run_up((point.x_m, point.y_m), yaw_rad, point.text1, MarkingConfig()).start_m
+    run = run_mission(hall, points, start=[*start_m, yaw_rad + math.pi / 2], seed=5, time_limit_s=300)
+    assert metrics(run)["points_marked"] == 1, [r.failure_reason for r in run.results]
+    assert run.core is not None
+    assert run.core.time_s["align"] < 2.6, run.core.time_s

@@ -84,8 +84,6 @@ from sextant.world.geometry import Pose2, wrap_angle
 from sextant.world.mission import MissionPoint, points_to_do, text_directions, with_result
 
 NS = 1_000_000_000
-LOOK_RADPS = 0.8
-"""Turn rate of the look-around."""
 COMMAND_STREAM = "mission_cmd"
 """Operator commands arrive at ``sx/<robot>/mission_cmd`` as ``MissionCommand``."""
 
@@ -107,6 +105,16 @@ class MissionConfig:
     progress_timeout_s: float = 60.0
     arrive_m: float = 0.08
     align_tol_rad: float = math.radians(1.0)
+    turn_radps: float = 1.2
+    """Fastest turn in place (align, the turn before text2); the base turns at up to 100 deg/s."""
+    turn_decel_radps2: float = 1.2
+    """Turns in place brake into their heading at this rate (the base manages 100 deg/s^2), so they
+    stop on it rather than creep in (the proportional turn capped at 0.8 rad/s took 3.2 s for a
+    quarter turn in the simulator, most of it the last degrees)."""
+    look_radps: float = 1.2
+    """Turn rate of the look-around (the estimator sees every wall and pillar around once). Tuning
+    seed 7, quick fair with the estimator: 1.2 against 0.8 rad/s looked as often (9 times), took
+    51 against 73 s, marks' mean error 8.5 mm either way."""
     max_bumps_per_point: int = 3
     recover_s: float = 1.5
     occupied_check_m: float = 6.0
@@ -144,6 +152,10 @@ class MissionConfig:
     flying_settle_m: float = 0.3
     """On a flying start, the straight run at print speed before the first print (the robot has
     followed the line since before the run-up: only the speed must settle)."""
+    standing_brake_in: bool = True
+    """From a standing start too, the robot runs up faster and brakes to print speed
+    ``flying_settle_m`` before the first print (it stood aligned on the line: only the speed must
+    settle); off: print speed over the whole ``marking.settle_m``."""
     line_up_lateral_m: float = 0.03
     line_up_heading_rad: float = math.radians(3.0)
     """Lined up: this close to the run-up's line and its heading."""
@@ -172,6 +184,8 @@ class MissionConfig:
             raise ValueError("settle_still_s: must be above settle_s (or 0: no look-around)")
         if self.gate_wait_s <= self.settle_s:
             raise ValueError("gate_wait_s: must be above settle_s")
+        if min(self.turn_radps, self.turn_decel_radps2, self.look_radps, self.align_tol_rad) <= 0:
+            raise ValueError("turn_radps, turn_decel_radps2, look_radps, align_tol_rad: must be positive")
         if not 0 < self.flying_settle_m <= self.marking.settle_m or self.approach_decel_mps2 <= 0:
             raise ValueError(
                 "flying_settle_m: must be within (0, marking.settle_m]; approach_decel_mps2: positive"
@@ -746,10 +760,14 @@ class MissionCore:
             if att.settle_from_ns is None:
                 att.settle_from_ns = self.now_ns
             return self._settle()
-        w = float(np.clip(2.0 * err, -0.8, 0.8))
-        if abs(w) < 0.06:
-            w = math.copysign(0.06, err)
-        return [self._vel(0.0, w)]
+        return [self._vel(0.0, self._turn_rate(err))]
+
+    def _turn_rate(self, err_rad: float) -> float:
+        """Turn rate in place towards a heading ``err_rad`` away: as fast as allowed, braking at
+        ``turn_decel_radps2`` so as to stop on it (a floor keeps the last fraction of a degree moving)."""
+        cfg = self.config
+        w = min(cfg.turn_radps, math.sqrt(2.0 * cfg.turn_decel_radps2 * abs(err_rad)))
+        return math.copysign(max(w, 0.06), err_rad)
 
     def _settle(self) -> list[Output]:
         """Stand aligned until the estimate has settled (bounded), then ask the gate once more."""
@@ -796,13 +814,13 @@ class MissionCore:
         if att.look_left_rad <= 0:
             self.phase = Phase.ALIGN  # and then settle again
             return [self._stop_cmd()]
-        return [self._vel(0.0, LOOK_RADPS)]
+        return [self._vel(0.0, self.config.look_radps)]
 
     def _runup(self) -> list[Output]:
         att, pose, mk = self._attempt, self.pose, self.config.marking
         assert att is not None and pose is not None
         speed = mk.print_speed_mps
-        if att.flying:
+        if att.flying or self.config.standing_brake_in:
             speed = self._brake_to(
                 speed, mk.settle_m - self.config.flying_settle_m - att.run.along_m((pose.x_m, pose.y_m))
             )
@@ -869,7 +887,7 @@ class MissionCore:
         att.text2_turned = True
         if abs(self.velocity[0]) > 0.02:
             return [self._vel(0.0, 0.0)]
-        return [self._vel(0.0, float(np.clip(2.0 * err, -0.8, 0.8)))]
+        return [self._vel(0.0, self._turn_rate(err))]
 
     def _recover(self) -> list[Output]:
         if self.now_ns >= self._recover_until_ns:
