@@ -148,6 +148,19 @@ class EstimatorConfig:
     """Publish the pose's covariance with the map's share in it (``MapErrorFloor``): the CAD error of
     the entities in view is the same on every scan, so their repeated views do not shrink it."""
     map_memory_s: float = 10.0
+    map_share: str = "scan"
+    """How an entity's CAD error is weighed over its views (``ViewWeights``): "scan", with each view's
+    noise (counted once per ``decorrelation_m``), or "once" for all its views.
+
+    Measured (quick eval, dev seeds 7, 8, 10, 11, 13; "once" with ``map_share_forget_m`` 10): mean
+    7.69 / 7.24 / 17.31 / 12.40 / 8.65 mm -> 10.10 / 9.29 / 17.12 / 9.87 / 7.90 (five-seed mean
+    10.66 -> 10.86): across the way better on all five, along it worse on 7 and 8 (the far pillars'
+    ranges, which fix the robot along its way, count less). Without forgetting 19.54 and 11.78 on 10,
+    11. Once for the walls only, per scan for the pillars: 12.35 / 14.16 / 20.11 / 18.96 / 10.61
+    (the walls are the good across-track information). Not the default."""
+    map_share_forget_m: float = 0.0
+    """With ``map_share`` "once": the views' information about an entity fades by e per this much
+    travel of the laser (the odometry that ties old views to the pose now forgets); 0: never."""
     """Entities seen within this long fix the pose together (``MapErrorFloor``), each once."""
     bumper_slip: bool = True
     """While a bumper touches something the wheels may turn without the robot moving (pushing against
@@ -186,6 +199,10 @@ class EstimatorConfig:
             raise ValueError("decorrelation_m must be >= 0 and decorrelation_rad positive")
         if not self.map_memory_s > 0:
             raise ValueError(f"map_memory_s: must be positive, got {self.map_memory_s}")
+        if self.map_share_forget_m < 0:
+            raise ValueError(f"map_share_forget_m: must be >= 0, got {self.map_share_forget_m}")
+        if self.map_share not in ("scan", "once"):
+            raise ValueError(f"map_share: must be 'scan' or 'once', got {self.map_share!r}")
         if not 0 < self.min_view_weight <= 1:
             raise ValueError(f"min_view_weight: must be in (0, 1], got {self.min_view_weight}")
 
@@ -345,7 +362,12 @@ class EstimatorCore:
         self._rejected_unmatched = 0
         """Features rejected since the last accepted one (a run of them: the estimate no longer fits)."""
         self._views = ViewWeights(
-            self.config.decorrelation_m, self.config.decorrelation_rad, self.config.min_view_weight
+            self.config.decorrelation_m,
+            self.config.decorrelation_rad,
+            self.config.min_view_weight,
+            self.config.map_share,
+            self.config.map_memory_s,
+            self.config.map_share_forget_m,
         )
         self._map_cov = np.zeros((3, 3))  # the map's share of the pose covariance (body frame)
         self._floor = MapErrorFloor(self.config.map_memory_s)
@@ -526,7 +548,7 @@ class EstimatorCore:
                 report.rejected += 1
                 continue
             self._floor.add(m, pred, t)
-            m = self._views.weigh(m, laser)
+            m = self._views.weigh(m, laser, pred, t)
             shift_key = graph.shift_key(m.feature, t) if shifts else None
             bias_key = graph.bias_key
             if (
@@ -609,30 +631,154 @@ class ViewWeights:
     covariance is divided by w = (laser travel / ``per_m`` + turn / ``per_rad``) since the entity's
     previous measurement, clipped to [``floor``, 1], so a stretch of travel contributes about as
     many independent measurements as it spans decorrelation lengths. ``per_m`` 0: every scan counts.
+
+    The entity's CAD error (a shift s of covariance sigma^2 I, ``Measurement.shift_jacobian``) does
+    not decorrelate with travel at all (``map_share``). "scan" divides it by w with the rest, so an
+    entity in view for n decorrelation lengths (a 60 m side wall along a row) counts its CAD error
+    n times and outweighs the pillars that pass by. "once" counts it once per entity: the views'
+    noise (the covariance without the map share, divided by w) adds up to an information J about
+    where the entity appears to be; what the views tell about the pose is then
+    (J^-1 + sigma^2 I)^-1, and each view brings the increase of that, in the directions it sees
+    (a pillar first seen far ahead, then abeam, brings news across when abeam). The count starts
+    afresh when the entity was out of view for ``memory_s``, and J fades by e per ``forget_m`` of
+    the laser's travel (0: never): the smoother's odometry ties the pose now to views taken a few
+    metres back, not to those of a whole row.
     """
 
-    def __init__(self, per_m: float, per_rad: float, floor: float) -> None:
+    def __init__(
+        self,
+        per_m: float,
+        per_rad: float,
+        floor: float,
+        map_share: str = "scan",
+        memory_s: float = 10.0,
+        forget_m: float = 0.0,
+    ) -> None:
         self.per_m, self.per_rad, self.floor = per_m, per_rad, floor
+        self.map_share, self.memory_s, self.forget_m = map_share, memory_s, forget_m
         self._seen: dict[tuple[str, int], np.ndarray] = {}
+        self._info: dict[tuple[str, int], tuple[Sym, float]] = {}  # entity -> (J, last seen s)
+        self._moved_m = 0.0  # the laser's travel since the entity's last view (``weight``)
 
     def weight(self, entity: tuple[str, int], laser: np.ndarray) -> float:
         """The weight of a measurement of ``entity`` from the laser pose (x, y, yaw) now."""
         last = self._seen.get(entity)
         self._seen[entity] = laser
+        self._moved_m = 0.0 if last is None else math.hypot(laser[0] - last[0], laser[1] - last[1])
         if self.per_m <= 0 or last is None:
             return 1.0
-        moved = math.hypot(laser[0] - last[0], laser[1] - last[1]) / self.per_m
+        moved = self._moved_m / self.per_m
         turned = abs(float(wrap_angle(laser[2] - last[2]))) / self.per_rad
         return float(np.clip(moved + turned, self.floor, 1.0))
 
-    def weigh(self, m: Measurement, laser: np.ndarray) -> Measurement:
-        """``m`` with its covariance divided by its weight."""
-        w = self.weight(_entity(m), laser)
-        if w >= 1.0:
+    def weigh(
+        self, m: Measurement, laser: np.ndarray, pose: np.ndarray | None = None, t: float = 0.0
+    ) -> Measurement:
+        """``m`` with its covariance for the information it adds, seen from ``laser`` at time ``t``
+        (``pose``, the robot's, for its map share: ``map_share`` "once")."""
+        entity = _entity(m)
+        w = self.weight(entity, laser)
+        if self.map_share == "once" and pose is not None:
+            cov = self._once(entity, m, pose, w, t)
+        elif w >= 1.0:
             return m
+        else:
+            cov = m.cov / w
         if isinstance(m, BearingMeasurement):
-            return dataclasses.replace(m, sigma_rad=m.sigma_rad / math.sqrt(w))
-        return dataclasses.replace(m, cov=m.cov / w)
+            return dataclasses.replace(m, sigma_rad=math.sqrt(float(cov[0, 0])))
+        return dataclasses.replace(m, cov=cov)
+
+    def _once(
+        self, entity: tuple[str, int], m: Measurement, pose: np.ndarray, w: float, t: float
+    ) -> np.ndarray:
+        """The covariance of a view that counts the entity's CAD error once with all its other views.
+
+        J and the CAD error live in the map frame (the entity's shift); each measurement kind maps
+        its own frame to it. All 2 x 2 symmetric (a, b, c) in floats: this runs for every measurement.
+        """
+        sigma2 = fx.MAP_SIGMA_M**2
+        J0, seen = self._info.get(entity, (_SYM_ZERO, -math.inf))
+        if t - seen > self.memory_s:
+            J0 = _SYM_ZERO
+        elif self.forget_m > 0.0:  # the odometry forgets, over the way, where the views were taken
+            J0 = _sym_scale(J0, math.exp(-self._moved_m / self.forget_m))
+        if isinstance(m, PointMeasurement):  # its CAD shift moves it in both directions
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            (p, q), (_, r) = m.cov.tolist()
+            noise = _sym_floor(_sym_rotate((p - sigma2, q, r - sigma2), c, s), 1e-10)
+            J1 = _sym_add(J0, _sym_scale(_sym_inv(noise), w))
+            news = _sym_floor(_sym_sub(_with_cad(J1, sigma2), _with_cad(J0, sigma2)), 1e-2)
+            cov = np.array(_sym_matrix(_sym_rotate(_sym_inv(news), c, -s)))
+        else:  # one direction h (map frame) that the CAD shift moves: a bearing, a wall's range
+            h = m.shift_jacobian(pose)[0]
+            hx, hy = float(h[0]), float(h[1])
+            hh = hx * hx + hy * hy
+            noise = max(float(m.cov[0, 0]) - sigma2 * hh, 1e-10)
+            J1 = _sym_add(J0, (w * hx * hx / noise, w * hx * hy / noise, w * hy * hy / noise))
+            a, b, d = _sym_sub(_with_cad(J1, sigma2), _with_cad(J0, sigma2))
+            info = max((a * hx * hx + 2.0 * b * hx * hy + d * hy * hy) / (hh * hh), 1e-2)
+            if isinstance(m, BearingMeasurement):
+                cov = np.array([[1.0 / info]])
+            else:  # what the map's error does not touch (the wall's angle) counts as a view
+                cov = np.array([[1.0 / info, 0.0], [0.0, float(m.cov[1, 1]) / w]])
+        self._info[entity] = (J1, t)
+        return cov
+
+
+Sym = tuple[float, float, float]  # a symmetric 2 x 2 matrix [[a, b], [b, c]]
+_SYM_ZERO: Sym = (0.0, 0.0, 0.0)
+
+
+def _sym_add(x: Sym, y: Sym) -> Sym:
+    return (x[0] + y[0], x[1] + y[1], x[2] + y[2])
+
+
+def _sym_sub(x: Sym, y: Sym) -> Sym:
+    return (x[0] - y[0], x[1] - y[1], x[2] - y[2])
+
+
+def _sym_scale(x: Sym, k: float) -> Sym:
+    return (k * x[0], k * x[1], k * x[2])
+
+
+def _sym_inv(x: Sym) -> Sym:
+    a, b, c = x
+    det = a * c - b * b
+    return (c / det, -b / det, a / det)
+
+
+def _sym_rotate(x: Sym, c: float, s: float) -> Sym:
+    """R x R^T for the rotation R = [[c, -s], [s, c]]."""
+    a, b, d = x
+    return (
+        c * c * a - 2.0 * c * s * b + s * s * d,
+        c * s * (a - d) + (c * c - s * s) * b,
+        s * s * a + 2.0 * c * s * b + c * c * d,
+    )
+
+
+def _sym_floor(x: Sym, floor: float) -> Sym:
+    """``x`` with its eigenvalues raised to at least ``floor``."""
+    a, b, d = x
+    mid, half = 0.5 * (a + d), math.hypot(0.5 * (a - d), b)
+    if mid - half >= floor:
+        return x
+    hi, lo = max(mid + half, floor), max(mid - half, floor)
+    angle = 0.5 * math.atan2(2.0 * b, a - d)
+    c, s = math.cos(angle), math.sin(angle)
+    return (hi * c * c + lo * s * s, (hi - lo) * c * s, hi * s * s + lo * c * c)
+
+
+def _sym_matrix(x: Sym) -> list[list[float]]:
+    return [[x[0], x[1]], [x[1], x[2]]]
+
+
+def _with_cad(J: Sym, sigma2: float) -> Sym:
+    """(J^-1 + sigma2 I)^-1 without inverting J (which may be singular): J (I + sigma2 J)^-1."""
+    a, b, c = J
+    p, q, r = 1.0 + sigma2 * a, sigma2 * b, 1.0 + sigma2 * c
+    det = p * r - q * q
+    return ((a * r - b * q) / det, (b * p - a * q) / det, (c * p - b * q) / det)
 
 
 class MapErrorFloor:

@@ -98,9 +98,13 @@ class WallMeasurement:
         e, H, _, _ = fx.wall_error(pose, self.normal_rad, self.offset_m, self.z, bias, shift)
         return e, H
 
+    def shift_jacobian(self, pose: np.ndarray) -> np.ndarray:
+        """d error / d (the map line's CAD shift, map frame)."""
+        return fx.wall_error(pose, self.normal_rad, self.offset_m, self.z)[3]
+
     def map_cov(self, pose: np.ndarray) -> np.ndarray:
         """The part of the covariance that is the map line's CAD error (the same on every scan)."""
-        *_, Hs = fx.wall_error(pose, self.normal_rad, self.offset_m, self.z)
+        Hs = self.shift_jacobian(pose)
         return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
 
 
@@ -125,9 +129,13 @@ class PointMeasurement:
         e, H, _, _ = fx.point_error(pose, self.point_m, self.z, bias, self.mount_m, shift)
         return e, H
 
+    def shift_jacobian(self, pose: np.ndarray) -> np.ndarray:
+        """d error / d (the point's CAD shift, map frame)."""
+        return fx.point_error(pose, self.point_m, self.z, mount_m=self.mount_m)[3]
+
     def map_cov(self, pose: np.ndarray) -> np.ndarray:
         """The part of the covariance that is the point's CAD error (the same on every scan)."""
-        *_, Hs = fx.point_error(pose, self.point_m, self.z, mount_m=self.mount_m)
+        Hs = self.shift_jacobian(pose)
         return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
 
 
@@ -156,9 +164,13 @@ class BearingMeasurement:
         e, H, _ = fx.bearing_error(pose, self.point_m, self.mount_m, self.z_rad, shift)
         return e, H
 
+    def shift_jacobian(self, pose: np.ndarray) -> np.ndarray:
+        """d error / d (the pillar's CAD shift, map frame)."""
+        return fx.bearing_error(pose, self.point_m, self.mount_m, self.z_rad)[2]
+
     def map_cov(self, pose: np.ndarray) -> np.ndarray:
         """The part of the covariance that is the pillar's CAD error (the same on every scan)."""
-        *_, Hs = fx.bearing_error(pose, self.point_m, self.mount_m, self.z_rad)
+        Hs = self.shift_jacobian(pose)
         return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
 
 
