@@ -41,7 +41,7 @@ def _bus_config(path: str | None) -> BusConfig:
     return from_table(BusConfig, tables.get("bus"), f"{path or '<defaults>'} [bus]")
 
 
-def _robot_frame(args: argparse.Namespace) -> tuple[tuple[float, float, float], WorldMap | None]:
+def _mount_and_map(args: argparse.Namespace) -> tuple[tuple[float, float, float], WorldMap | None]:
     """The laser's mount and the map to draw, from ``--config``'s ``[estimator]`` table and ``--map``."""
     tables = load_toml(args.config) if args.config else {}
     where = args.config or "<defaults>"
@@ -89,7 +89,7 @@ def _check_record_args(args: argparse.Namespace) -> None:
 
 def cmd_record(args: argparse.Namespace) -> int:
     _check_record_args(args)
-    mount, world = _robot_frame(args)
+    mount, world = _mount_and_map(args)
     stop = threading.Event()
     _stop_on_signals(stop)
     if args.duration is not None:
