@@ -125,3 +125,24 @@ def test_a_file_that_is_not_a_recording_is_reported_at_byte_0(
 def test_a_missing_file_is_an_os_error(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError):
         list(read_recording(tmp_path / "nope.mcap"))
+
+
+def test_damage_in_a_message_index_is_found_at_that_index(tmp_path: Path, recording) -> None:
+    """A chunk's message index (no CRC of its own) is checked against the chunk it follows."""
+    data, _ = recording
+    offset, indexes = 8, []  # after the leading magic: opcode (1), length (8), body
+    while data[offset] != 0x0F:  # up to DataEnd
+        length = int.from_bytes(data[offset + 1 : offset + 9], "little")
+        if data[offset] == 0x07:  # MessageIndex
+            indexes.append((offset, length))
+        offset += 9 + length
+    at, length = indexes[len(indexes) // 2]
+    damaged = bytearray(data)
+    damaged[at + 9 + length - 8 : at + 9 + length] = b"\xff" * 8  # the last entry's chunk offset
+    path = tmp_path / "index.mcap"
+    path.write_bytes(damaged)
+
+    info = recording_info(path)
+
+    assert info.damage is not None and info.damage.offset_bytes == at
+    assert "message index of channel" in info.damage.reason

@@ -30,7 +30,7 @@ from google.protobuf.descriptor import Descriptor, FileDescriptor
 from google.protobuf.descriptor_pb2 import FileDescriptorSet
 from google.protobuf.message import DecodeError
 from google.protobuf.message import Message as ProtoMessage
-from mcap.records import Channel, Chunk, Footer, Header, McapRecord, Message, Schema, Statistics
+from mcap.records import Channel, Chunk, Footer, Header, McapRecord, Message, MessageIndex, Schema, Statistics
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import LIBRARY_IDENTIFIER, CompressionType
 from mcap.writer import Writer as McapWriter
@@ -409,6 +409,9 @@ class _Scan:
     messages_read: int = 0
     footer: Footer | None = None
     damage: RecordingDamaged | None = None
+    chunk_index: dict[int, set[tuple[int, int]]] = field(default_factory=dict)
+    """The last chunk's messages per channel as (log time, offset in the chunk): what its message
+    index records must list."""
 
 
 @dataclass(frozen=True)
@@ -485,10 +488,12 @@ def _check_message(message: Message, offset_bytes: int, scan: _Scan) -> None:
 
 def _take_chunk(chunk: Chunk, offset_bytes: int, scan: _Scan) -> _Batch:
     messages: list[Message] = []
-    for record in chunk_records(chunk, offset_bytes):
+    scan.chunk_index = {}
+    for inner_bytes, record in chunk_records(chunk, offset_bytes):
         if isinstance(record, Message):
             _check_message(record, offset_bytes, scan)
             messages.append(record)
+            scan.chunk_index.setdefault(record.channel_id, set()).add((record.log_time, inner_bytes))
         else:
             _define(record, offset_bytes, scan)
     if messages:
@@ -512,6 +517,10 @@ def _take(offset_bytes: int, record: McapRecord, scan: _Scan) -> _Batch | None:
         return _Batch(offset_bytes, [record])
     elif isinstance(record, Footer):
         scan.footer = record
+    elif isinstance(record, MessageIndex):
+        if set(record.records) != scan.chunk_index.get(record.channel_id, set()):
+            why = f"message index of channel {record.channel_id} disagrees with the chunk before it"
+            raise ScanError(offset_bytes, why)
     else:
         _define(record, offset_bytes, scan)
     return None

@@ -166,10 +166,6 @@ def iter_file_records(f: BinaryIO, size_bytes: int) -> Iterator[Located]:
         body = _read_exact(f, length, offset + RECORD_PREFIX_BYTES, f"a {name} record")
         if in_data_section:
             crc.update(body)
-        if opcode == Opcode.MESSAGE_INDEX:
-            # Not needed to read front to back; the data-section CRC still covers its bytes.
-            offset += RECORD_PREFIX_BYTES + length
-            continue
         record = parse_record(opcode, body, offset)
         if isinstance(record, DataEnd):
             _check_data_crc(record, crc.value, offset)
@@ -250,10 +246,11 @@ def _decompress(chunk: Chunk) -> bytes:
     raise ScanError(0, f"unsupported chunk compression {chunk.compression!r}")
 
 
-def chunk_records(chunk: Chunk, offset_bytes: int) -> list[McapRecord]:
-    """The schema, channel and message records inside a chunk, in file order."""
+def chunk_records(chunk: Chunk, offset_bytes: int) -> list[tuple[int, McapRecord]]:
+    """The schema, channel and message records inside a chunk, in file order, each with its offset in
+    the decompressed chunk (what the chunk's message indexes point at)."""
     data = decompress_chunk(chunk, offset_bytes)
-    records: list[McapRecord] = []
+    records: list[tuple[int, McapRecord]] = []
     inner = 0
     while inner < len(data):
         if len(data) - inner < RECORD_PREFIX_BYTES:
@@ -262,7 +259,7 @@ def chunk_records(chunk: Chunk, offset_bytes: int) -> list[McapRecord]:
         start = inner + RECORD_PREFIX_BYTES
         if start + length > len(data) or opcode not in _CHUNK_OPCODES:
             raise ScanError(offset_bytes, f"chunk holds a malformed record at inner byte {inner}")
-        records.append(parse_record(opcode, data[start : start + length], offset_bytes))
+        records.append((inner, parse_record(opcode, data[start : start + length], offset_bytes)))
         inner = start + length
     return records
 
