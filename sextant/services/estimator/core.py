@@ -122,7 +122,12 @@ class EstimatorConfig:
     11.8 -> 9.3 mm, std 7.8 -> 5.7, p95 29.1 -> 19.3, max 33.2 -> 22.5. (Tried before with the old,
     too confident heading noise, it diverged along the first row of seed 1001.)"""
     decorrelation_rad: float = 0.01
-    """... or per this much turn (the beam grid moves over a far pillar by a spacing per 0.5 deg)."""
+    """... or per this much turn (the beam grid moves over a far pillar by a spacing per 0.5 deg).
+
+    Tried and removed (session 6): a pillar's views counted per change of its line of sight
+    (travel / range) of 17.5, 35 or 70 mrad when rarer than per ``decorrelation_m``; quick eval, dev
+    seeds 7, 8, 10, 11, 13, pooled mean 10.66 -> 10.69 / 10.65 / 10.69 mm, p95 23.29 -> 23.28 /
+    23.42 / 23.76, every seed within 0.5 mm: no gain."""
     min_view_weight: float = 0.02
     far_pillar_ranges: bool = True
     """A pillar with too few points for ICP (far) gives its range as well as its bearing.
