@@ -239,7 +239,7 @@ class GateDiagnostics:
             e = np.array([core.pose.x_m - truth.x_m, core.pose.y_m - truth.y_m])
             event["true_error_mm"] = round(float(np.hypot(*e)) * 1e3, 1)
             event["true_error_along_across_mm"] = [round(float(e @ u) * 1e3, 1), round(float(e @ v) * 1e3, 1)]
-        est = core._estimate
+        est = core.estimate
         if est is not None and len(est.covariance) == 9:
             cov = np.asarray(est.covariance, float).reshape(3, 3)[:2, :2]
             values = np.linalg.eigvalsh(cov)
@@ -257,7 +257,7 @@ class GateDiagnostics:
                 event["estimate_error_mm"] = round(float(np.hypot(*e)) * 1e3, 1)
                 event["mahalanobis2"] = round(float(e @ np.linalg.solve(cov, e)), 2)
         if self.estimator is not None:
-            mc = self.estimator._map_cov[:2, :2]
+            mc = self.estimator.map_cov[:2, :2]
             floor = math.sqrt(max(float(np.linalg.eigvalsh(mc)[-1]), 0.0))
             event["map_floor_sigma_mm"] = round(floor * 1e3, 2)
             recent = self.estimator.reports[-50:]

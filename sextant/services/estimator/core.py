@@ -388,6 +388,11 @@ class EstimatorCore:
         self._global_search: GlobalSearch | None = None
         self._global_out: list[Output] = []
 
+    @property
+    def map_cov(self) -> np.ndarray:
+        """The map's share of the published pose covariance, body frame (``MapErrorFloor``)."""
+        return self._map_cov.copy()
+
     def inputs(self) -> dict[str, type[Message]]:
         return {
             st.robot_key(self.robot, "odom"): WheelOdometry,

@@ -401,6 +401,11 @@ class MissionCore:
 
     # -- the Core contract -----------------------------------------------------------------------
 
+    @property
+    def estimate(self) -> PoseEstimate | None:
+        """The latest pose estimate the mission acts on (with its covariance and status)."""
+        return self._estimate
+
     def inputs(self) -> dict[str, type[Message]]:
         r = self.robot
         return {
