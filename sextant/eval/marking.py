@@ -602,6 +602,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="look around also when the estimator says localised and only the gate's radius is over "
         "(on, the default; off: fail over to the opposite direction after gate_wait_s)",
     )
+    parser.add_argument(
+        "--mission",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a number or flag of the [mission] table (tuning; repeatable; in the conditions)",
+    )
     parser.add_argument("--time-limit-h", type=float, default=5.0, help="simulated hours per seed")
     parser.add_argument("--json", type=Path, required=True, help="write the metrics here (plots beside)")
     parser.add_argument(
@@ -619,6 +626,27 @@ def _seeds(text: str) -> list[int]:
     if not seeds:
         raise SystemExit("--seeds: no seed given")
     return seeds
+
+
+def mission_config(settings: list[str]) -> MissionConfig:
+    """The default ``[mission]`` table with ``KEY=VALUE`` settings of its numbers and flags."""
+    config = MissionConfig()
+    fields = {f.name: f for f in dataclasses.fields(MissionConfig)}
+    for item in settings:
+        key, sep, text = item.partition("=")
+        kind = type(getattr(config, key, None))
+        if not sep or key not in fields or kind not in (int, float, bool):
+            raise SystemExit(f"--mission {item!r}: expected KEY=VALUE with KEY a number or flag of [mission]")
+        try:
+            value = {"true": True, "false": False}[text.lower()] if kind is bool else kind(text)
+        except (KeyError, ValueError):
+            raise SystemExit(f"--mission {item!r}: {text!r} is not a {kind.__name__}") from None
+        setattr(config, key, value)
+    try:
+        config.validate()
+    except ValueError as e:
+        raise SystemExit(f"--mission: {e}") from None
+    return config
 
 
 def run(args: argparse.Namespace) -> int:
@@ -670,14 +698,14 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
         diagnostics = GateDiagnostics(
             venue, args.events.with_name(f"{args.events.stem}-{seed}{args.events.suffix}")
         )
-    config = MissionConfig()
+    config = mission_config(args.mission)
     config.approach = dataclasses.replace(config.approach, enabled=args.approach != "text")
     config.look_localised = args.look_localised == "on"
     one = run_mission(
         venue,
         points,
         config=config,
-        map_view=args.approach == "map",
+        map_view=args.approach != "memory",  # the map's view: the first direction (map), crosswise
         start=start,
         seed=seed,
         poses=poses,
@@ -715,7 +743,8 @@ def _conditions(
         "sensors": {k: str(v) for k, v in dataclasses.asdict(SimConfig()).items()},
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
         "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
-        "mission": dataclasses.asdict(MissionConfig()),
+        "mission": dataclasses.asdict(mission_config(args.mission)),
+        "mission_settings": args.mission,
         "approach": args.approach,
         "look_localised": args.look_localised,
         "map_check": dataclasses.asdict(MapCheckConfig()) if args.map_check == "on" else "off",

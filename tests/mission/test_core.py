@@ -4,11 +4,15 @@ from __future__ import annotations
 
 import math
 
+from sextant.eval.marking import reason_class
 from sextant.schemas import Bumpers, MissionCommand, MissionState, PoseEstimate, PoseStatus, WheelOdometry
 from sextant.services.mission.core import MissionConfig, MissionCore, Phase, SettleWatch
 from sextant.services.mission.marking import GateDecision
+from sextant.services.mission.visibility import MapView
 from sextant.world.geometry import Pose2
+from sextant.world.map import WorldMap
 from sextant.world.mission import MissionPoint
+from tests.estimator.scenes import pillar, wall
 
 NS = 1_000_000_000
 R = "r1"
@@ -176,7 +180,9 @@ def test_an_estimate_that_never_settles_fails_the_point_after_both_directions():
 
 
 def test_an_estimate_that_does_not_settle_standing_makes_the_robot_look_around():
-    config = MissionConfig(settle_still_s=4.0, settle_timeout_s=60.0, look_localised=True)
+    config = MissionConfig(
+        settle_still_s=4.0, look_over_gate_s=4.0, settle_timeout_s=60.0, look_localised=True
+    )
     core = MissionCore(R, config, _points(), "job")
     feed = Feed(core, *RUNUP_START)
     feed.variance = 0.02**2
@@ -286,3 +292,122 @@ def test_a_turn_in_place_brakes_into_the_heading():
         rates.append(_streams(feed.cycle(1), "cmd_vel")[-1].angular_radps)
     assert rates[0] == -1.2
     assert -0.4 < rates[1] < -0.2  # sqrt(2 * 1.2 rad/s^2 * 2 deg) = 0.29 rad/s, towards the heading
+
+
+def _crosswise_core(crosswise: bool) -> tuple[MissionCore, Feed]:
+    """Point 2 on a line along x, 3 m north of a long wall; pillars 8 m north of it: along the
+    line the laser sees the wall (or nothing), across it northwards the pillars."""
+    hall = WorldMap((wall(-50.0, -3.0, 60.0, -3.0), pillar(8.0, 8.0), pillar(12.0, 8.0)))
+    config = MissionConfig(
+        settle_s=1.0, settle_timeout_s=2.0, settle_still_s=0.0, defer_points=0, crosswise=crosswise
+    )
+    core = MissionCore(R, config, _points(), "job", view=MapView(hall))
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2  # 49 mm at 95 %: over the gate both ways along the line
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    feed.cycle(int(2.5 * 20))
+    feed.xy, feed.yaw_rad = (10.0 + 0.89, 0.0), math.pi  # at the reversed run-up start
+    feed.cycle(int(2.5 * 20))
+    return core, feed
+
+
+def test_a_point_refused_both_ways_along_its_line_is_tried_across_it_where_the_map_sees_more():
+    core, feed = _crosswise_core(crosswise=True)
+    att = core._attempt
+    assert att is not None and att.number == 3 and core.points[att.index].id == 2
+    assert att.yaw_rad == math.pi / 2  # northwards, towards the pillars (not the wall's side)
+    assert math.isnan(att.run.text1_at_m)  # no text1 across the stand's line
+    assert att.run.start_m == (10.0, -0.65)
+    assert not _streams(feed.outputs, "mark")
+    feed.xy, feed.yaw_rad, feed.variance = att.run.start_m, math.pi / 2, 1e-6  # there, and it sees
+    feed.cycle(int(1.5 * 20))
+    assert core.phase == Phase.RUNUP and core._attempt is att
+
+
+def test_without_crosswise_attempts_the_point_fails_after_both_directions():
+    core, feed = _crosswise_core(crosswise=False)
+    marks = _streams(feed.outputs, "mark")
+    assert [m.point_id for m in marks] == ["2"] and not marks[0].marked
+    assert core._attempt is not None and core.points[core._attempt.index].id == 3
+
+
+def test_localised_over_the_gate_the_first_look_around_starts_without_waiting():
+    """Standing does not change the map's share of the covariance: look at once (look_over_gate_s)."""
+    phases = []
+    for wait_s in (0.3, 3.0):
+        config = MissionConfig(settle_still_s=3.0, look_over_gate_s=wait_s, settle_timeout_s=30.0)
+        core = MissionCore(R, config, _points(), "job")
+        feed = Feed(core, *RUNUP_START)
+        feed.variance = 0.02**2  # localised, 49 mm at 95 %
+        core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+        feed.cycle(20)  # aligned and standing for most of a second
+        phases.append(core.phase)
+    assert phases == [Phase.LOOK, Phase.SETTLE]
+
+
+def test_a_look_around_turns_a_quarter_towards_the_side_the_map_sees_when_that_is_enough():
+    # Pillars only to the robot's right (south): a quarter turn clockwise shows them.
+    hall = WorldMap((wall(-50.0, 6.0, 60.0, 6.0), pillar(4.0, -8.0), pillar(12.0, -8.0), pillar(20.0, -8.0)))
+    turns = []
+    for margin in (0.2, 0.0):
+        config = MissionConfig(settle_still_s=3.0, look_over_gate_s=0.3, look_quarter_margin=margin)
+        core = MissionCore(R, config, _points(), "job", view=MapView(hall))
+        feed = Feed(core, *RUNUP_START)
+        feed.variance = 0.02**2
+        core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+        feed.cycle(20)
+        assert core.phase == Phase.LOOK and core._attempt is not None
+        turns.append((core._attempt.look_left_rad, core._attempt.look_sign))
+        assert _streams(feed.cycle(1), "cmd_vel")[-1].angular_radps == turns[-1][1] * config.look_radps
+    assert turns == [(math.pi / 2, -1.0), (2 * math.pi, 1.0)]
+
+
+def test_a_crosswise_attempt_that_cannot_get_there_fails_the_point_for_its_pose_not_as_unreachable():
+    core, feed = _crosswise_core(crosswise=True)
+    assert core._attempt is not None and core._attempt.number == 3
+    feed.cycle(61 * 20)  # the robot never gets to the crosswise run-up (progress timeout 60 s)
+    marks = _streams(feed.outputs, "mark")
+    assert [m.point_id for m in marks] == ["2"] and not marks[0].marked
+    reason = marks[0].failure_reason
+    assert reason.startswith("across its line: unreachable") and reason.count("not settled") == 2
+    assert reason_class(reason) == "pose not settled"
+
+
+def test_after_max_looks_localised_over_the_gate_the_attempt_fails_over_without_waiting_on():
+    numbers = []
+    for max_looks in (1, 0):
+        config = MissionConfig(
+            settle_still_s=2.0, look_over_gate_s=0.3, settle_timeout_s=30.0, max_looks=max_looks
+        )
+        core = MissionCore(R, config, _points(), "job")
+        feed = Feed(core, *RUNUP_START)
+        feed.variance = 0.02**2  # localised, 49 mm at 95 %, whatever the robot sees
+        core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+        feed.cycle(20)
+        assert core.phase == Phase.LOOK
+        for step in range(1, 6):  # one full turn, a quarter per cycle
+            feed.yaw_rad = float(math.remainder(step * math.pi / 2, 2 * math.pi))
+            feed.cycle()
+        feed.yaw_rad = 0.0
+        feed.cycle(int(4.0 * 20))  # aligned again, standing past settle_still_s
+        assert core._attempt is not None
+        numbers.append(core._attempt.number)
+    assert numbers == [2, 1]  # bounded: the opposite direction; unbounded: still the first
+    assert core.retries == {}
+
+
+def test_a_look_around_brakes_into_the_end_of_its_turn():
+    """(An overshoot past the full turn is what the align afterwards has to turn back.)"""
+    config = MissionConfig(settle_still_s=2.0, look_over_gate_s=0.3, look_radps=1.6, turn_decel_radps2=1.2)
+    core = MissionCore(R, config, _points(), "job")
+    feed = Feed(core, *RUNUP_START)
+    feed.variance = 0.02**2
+    core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
+    feed.cycle(20)
+    assert core.phase == Phase.LOOK
+    rates = []
+    for step in range(1, 9):  # an eighth of a turn per cycle (the pose reaches the core a cycle late)
+        feed.yaw_rad = float(math.remainder(step * math.pi / 4, 2 * math.pi))
+        rates.append(_streams(feed.cycle(), "cmd_vel")[-1].angular_radps)
+    assert rates[:4] == [1.6] * 4  # far from the end: full rate
+    assert rates[-1] < 1.6 and rates[-1] == min(rates)  # sqrt(2 * 1.2 * pi / 4) = 1.37 rad/s, then less

@@ -71,7 +71,8 @@ def test_uncertain_heading_is_retried_in_reverse_then_failed(hall: Path):
     poor = NoisyTruthPose("r1", seed=11, sigma_at=always_poor)
     failed = run_mission(hall, points, seed=4, poses=poor, time_limit_s=600)
     result = {r.point_id: r for r in failed.results}[str(target.id)]
-    assert not result.marked and result.attempts == 2 and "uncertainty" in result.failure_reason
+    # Refused both ways along the line, then across it (crosswise): failed for its pose.
+    assert not result.marked and result.attempts == 3 and "uncertainty" in result.failure_reason
     assert target.id not in mark_errors_m(failed)  # nothing printed for it
 
 

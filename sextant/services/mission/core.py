@@ -25,9 +25,10 @@ on the run-up, so then (after the run's first mark) the robot does not look but 
 the map's predicted view).
 
 An attempt fails over to the opposite direction (§5.4.3) when the pose is not good enough or the
-run-up is blocked; the second failure fails the point with its reason, except that a point failed
-twice for its pose only is first deferred by ``defer_points`` points, once (the estimate improves on
-the way there and back). A point is unreachable when
+run-up is blocked; a point refused both ways for its pose is tried a third time across its line,
+from the side where the map shows the laser more (``crosswise``; no text1 then); the last failure
+fails the point with its reason, except that a point failed for its pose only is first deferred by
+``defer_points`` points, once (the estimate improves on the way there and back). A point is unreachable when
 the distance to it has not shrunk for ``progress_timeout_s``, and skipped when it is seen occupied.
 Every result is a ``MarkResult`` record and updates :attr:`MissionCore.points` (the report, which
 the shell writes atomically). Commands (start, pause, resume, stop, deselect) arrive as
@@ -111,14 +112,28 @@ class MissionConfig:
     """Turns in place brake into their heading at this rate (the base manages 100 deg/s^2), so they
     stop on it rather than creep in (the proportional turn capped at 0.8 rad/s took 3.2 s for a
     quarter turn in the simulator, most of it the last degrees)."""
-    look_radps: float = 1.2
-    """Turn rate of the look-around (the estimator sees every wall and pillar around once). Tuning
-    seed 7, quick fair with the estimator: 1.2 against 0.8 rad/s looked as often (9 times), took
-    51 against 73 s, marks' mean error 8.5 mm either way."""
+    look_radps: float = 1.6
+    """Turn rate of the look-around (the estimator sees every wall and pillar around once; the base
+    turns at up to 1.75 rad/s). Tuning seed 7, quick fair with the estimator: 1.2 against 0.8 rad/s
+    looked as often (9 times), took 51 against 73 s, marks' mean error 8.5 mm either way; 1.6
+    (with ``look_over_gate_s`` 0.3): 9 looks in 39.9 s against 10 in 56.4 s, 915.9 -> 902.5 s,
+    mean 8.3 -> 8.65 mm (50 marks, std 3.3-3.5 mm: within the noise). The look brakes into the
+    end of its turn at ``turn_decel_radps2`` (seed 7: align 34.7 -> 14.9 s, 902.5 -> 892.9 s, mean
+    8.48 mm; seed 1000's full fair without it: align 942 -> 1337 s, most likely the overshoot)."""
+    look_quarter_margin: float = 0.0
+    """With the map: a look-around turns only a quarter towards one side, and back, when the map
+    says the laser sees from that (with what is in view now) a weakest-direction sigma at most
+    this fraction above a full turn's (0: always the full turn; see ``visibility``). Not adopted:
+    0.15 on tuning seed 7's quick fair cut the looks' time 39.9 -> 14.5 s but brought 3 gate
+    refusals (0 before) and took 946.4 s against 902.5 s."""
     max_bumps_per_point: int = 3
     recover_s: float = 1.5
     occupied_check_m: float = 6.0
     """A point is tested for being occupied once the robot is this close (the laser sees it well)."""
+    crosswise: bool = True
+    """A point whose pose failed both ways along its text line is tried a third time, across it
+    (from the side the map says shows more, ``visibility``; needs the map): other walls and pillars
+    come into view. That run-up prints no text1 (it would run across the stand's line)."""
     defer_points: int = 6
     """A point whose pose fails in both directions is tried once more this many points later."""
     battery_low_fraction: float = 0.2
@@ -132,6 +147,15 @@ class MissionConfig:
     estimator corrects while the robot moves)."""
     settle_still_s: float = 2.0
     """Standing this long without a settled estimate starts a look-around (0: never)."""
+    look_over_gate_s: float = 0.3
+    """Standing this long, localised with only the gate's radius over, starts the attempt's first
+    look-around (at most ``settle_still_s``): the radius is then the map's share of the
+    covariance, the entities in view, which standing does not change. Tuning seed 7, quick fair:
+    0.3 against 2.0 s, settle 18.7 -> 4.0 s, 10 looks against 9, 923.7 -> 915.9 s, mean 8.5 -> 8.3 mm."""
+    max_looks: int = 0
+    """Localised, over the gate after this many look-arounds in one attempt: fail over at once
+    instead of looking on until ``settle_timeout_s`` (0: no bound). Tuning seeds 7 and 8 (quick
+    fair): every attempt that looked needed one look (20 of 20 then marked)."""
     settle_timeout_s: float = 30.0
     """The longest wait (standing and looking around) for a settled estimate at one run-up start."""
     look_localised: bool = True
@@ -182,6 +206,8 @@ class MissionConfig:
             )
         if self.settle_still_s and self.settle_still_s <= self.settle_s:
             raise ValueError("settle_still_s: must be above settle_s (or 0: no look-around)")
+        if self.look_over_gate_s < 0 or self.look_quarter_margin < 0 or self.max_looks < 0:
+            raise ValueError("look_over_gate_s, look_quarter_margin, max_looks: must not be negative")
         if self.gate_wait_s <= self.settle_s:
             raise ValueError("gate_wait_s: must be above settle_s")
         if min(self.turn_radps, self.turn_decel_radps2, self.look_radps, self.align_tol_rad) <= 0:
@@ -236,6 +262,10 @@ class Attempt:
     look_left_rad: float = 0.0
     """How much of the look-around's full turn is still to go."""
     look_yaw_rad: float = 0.0
+    look_sign: float = 1.0
+    """The look-around's turning direction (+1: anticlockwise)."""
+    looks: int = 0
+    """Look-arounds begun in this attempt."""
     flying: bool = False
     """Entered the run-up moving along its line (print speed only for ``flying_settle_m``)."""
 
@@ -396,8 +426,9 @@ class MissionCore:
         """Marks since the last start: before the first one the estimate may still be converging
         from the operator's click, and a look-around helps it (see ``look_localised``)."""
         self.listener: Callable[[str, Attempt, str], None] | None = None
-        """Told of every attempt given up (``"retry"``, the attempt, the reason) and every mark
-        (``"mark"``): an evaluation's diagnostics hook (nothing in the mission depends on it)."""
+        """Told of every attempt given up (``"retry"``, the attempt, the reason), every look-around
+        begun (``"look"``, why the estimate had not settled) and every mark (``"mark"``): an
+        evaluation's diagnostics hook (nothing in the mission depends on it)."""
 
     # -- the Core contract -----------------------------------------------------------------------
 
@@ -791,9 +822,19 @@ class MissionCore:
                     reason = f"pose not settled in {cfg.gate_wait_s:.0f} s: {self.settle.reason}"
                     return [self._stop_cmd(), *self._retry(reason, pose=True)]
                 return [self._stop_cmd()]
-            if cfg.settle_still_s and standing_ns > cfg.settle_still_s * NS:
+            wait_s = cfg.settle_still_s
+            if not att.looks and self._localised_over_gate():
+                wait_s = min(wait_s, cfg.look_over_gate_s)
+            if cfg.settle_still_s and standing_ns > wait_s * NS:
                 assert self.pose is not None
-                self.phase, att.look_left_rad, att.look_yaw_rad = Phase.LOOK, 2 * math.pi, self.pose.yaw_rad
+                if cfg.max_looks and att.looks >= cfg.max_looks and self._localised_over_gate():
+                    reason = f"pose not settled after {att.looks} look-arounds: {self.settle.reason}"
+                    return [self._stop_cmd(), *self._retry(reason, pose=True)]
+                att.looks += 1
+                if self.listener is not None:
+                    self.listener("look", att, self.settle.reason)
+                self.phase, att.look_yaw_rad = Phase.LOOK, self.pose.yaw_rad
+                att.look_left_rad, att.look_sign = self._look_turn(self.pose)
                 return self._look()
             return [self._stop_cmd()]
         gate = pose_gate(self._estimate, self.now_ns, cfg.marking)
@@ -819,7 +860,22 @@ class MissionCore:
         if att.look_left_rad <= 0:
             self.phase = Phase.ALIGN  # and then settle again
             return [self._stop_cmd()]
-        return [self._vel(0.0, self.config.look_radps)]
+        # Braking into the end of the turn (as ``_turn_rate``): no overshoot for the align to undo.
+        cfg = self.config
+        w = min(cfg.look_radps, math.sqrt(2.0 * cfg.turn_decel_radps2 * att.look_left_rad))
+        return [self._vel(0.0, att.look_sign * max(w, 0.06))]
+
+    def _look_turn(self, pose: Pose2) -> tuple[float, float]:
+        """How far and which way to look around: a full turn, or (``look_quarter_margin``) a
+        quarter turn towards the side where the map says the laser sees nearly as much."""
+        margin, view, mount = self.config.look_quarter_margin, self.approach.view, self.approach.mount
+        if not margin or view is None:
+            return 2 * math.pi, 1.0
+        lasers = [Pose2(pose.x_m, pose.y_m, pose.yaw_rad + k * math.pi / 2).compose(mount) for k in range(4)]
+        full = view.view(lasers).sigma_m
+        left, right = view.view(lasers[:2]).sigma_m, view.view([lasers[0], lasers[3]]).sigma_m
+        best, sign = (left, 1.0) if left <= right else (right, -1.0)
+        return (math.pi / 2, sign) if best <= full * (1.0 + margin) else (2 * math.pi, 1.0)
 
     def _runup(self) -> list[Output]:
         att, pose, mk = self._attempt, self.pose, self.config.marking
@@ -951,18 +1007,39 @@ class MissionCore:
             self.approach.record((point.x_m, point.y_m), att.yaw_rad, False)
         kind = _retry_kind(reason)
         self.retries[kind] = self.retries.get(kind, 0) + 1
-        n = self.config.defer_points
-        if att.number >= 2 and att.pose_failures == 2 and n > 0 and att.index not in self._deferred:
+        n, point = self.config.defer_points, self.points[att.index]
+        if att.number == 3 and not pose:
+            att.failures.pop()  # the way across failed: the point failed for its pose along the line
+            return self._fail_point(reason)
+        if att.number == 2 and att.pose_failures == 2 and self.config.crosswise:
+            across = self._crosswise(point, att.yaw_rad)
+            if across is not None:
+                self._attempt = Attempt(att.index, across.yaw_rad, 3, across, failures=att.failures)
+                self._attempt.pose_failures = att.pose_failures
+                self._start_attempt()
+                return [self._status(f"point {point.id} across its line: {reason}")]
+        pose_only = att.pose_failures == att.number
+        if att.number >= 2 and pose_only and n > 0 and att.index not in self._deferred:
             return self._defer(att, n, reason)
         if att.number >= 2:
             return self._fail_point("; ".join(att.failures))
-        point = self.points[att.index]
         yaw = float(wrap_angle(att.yaw_rad + math.pi))
         run = run_up((point.x_m, point.y_m), yaw, point.text1, self.config.marking)
         self._attempt = Attempt(att.index, yaw, 2, run, failures=att.failures)
         self._attempt.pose_failures = att.pose_failures
         self._start_attempt()
         return []
+
+    def _crosswise(self, point: MissionPoint, yaw_rad: float) -> RunUp | None:
+        """The run-up across the point's line (no text1) that the map says sees more (None: no map)."""
+        runs = [
+            run_up((point.x_m, point.y_m), float(wrap_angle(yaw_rad + side)), "", self.config.marking)
+            for side in (math.pi / 2, -math.pi / 2)
+        ]
+        views = [self.approach.predicted(r) for r in runs]
+        if any(v is None for v in views):
+            return None
+        return min(zip(runs, views, strict=True), key=lambda rv: rv[1].sigma_m)[0]  # type: ignore[union-attr]
 
     def _defer(self, att: Attempt, n: int, reason: str) -> list[Output]:
         """Try the point again ``n`` points later (the estimate improves on the way there and back:
@@ -1000,6 +1077,9 @@ class MissionCore:
     def _fail_point(self, reason: str) -> list[Output]:
         att = self._attempt
         assert att is not None
+        if att.number == 3 and att.failures and reason != "; ".join(att.failures):
+            # Across the line the way failed: the point failed for its pose along the line.
+            reason = f"across its line: {reason}; " + "; ".join(att.failures)
         point = self.points[att.index]
         self.points[att.index] = with_result(point, False, reason)
         self.failed += 1
