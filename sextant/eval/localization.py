@@ -11,6 +11,12 @@ reached while the estimator is lost, are failures and are counted as such.
 Variants (the seed says both matter): ``beam_width_off`` (the beam-width model switched off) and
 ``clutter20`` (material leaned against 20 % of the pillars instead of the default 3); and side by
 side, ``ekf_seed``: the seed's EKF on the same features and data (EVALUATION.md rule 7).
+
+``surveyed`` (``--survey``): before the eval, a survey robot (its own sensor noise and laser) drives
+the same hall's route once, localising on ``map.dxf``; the venue survey
+(``sextant.services.estimator.survey``) learns each entity's CAD shift from what it measured (never
+the truth) and writes ``map-surveyed.dxf``, on which the eval then runs. The survey's route length,
+time and size are in the JSON (``surveys``).
 """
 
 from __future__ import annotations
@@ -29,17 +35,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from sextant.drivers.sim.kinematics import DiffDriveConfig
 from sextant.drivers.sim.laser import LaserConfig
 from sextant.drivers.sim.robot import SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import HallConfig, make_hall
+from sextant.errors import CommandError
 from sextant.schemas import Header, InitialPose, PoseEstimate, PoseStatus, VelocityCommand
+from sextant.services.estimator import survey
 from sextant.services.estimator.core import EstimatorConfig, EstimatorCore
 from sextant.services.estimator.ekf import EkfCore, ekf_config
 from sextant.services.estimator.mapmodel import MapModel
-from sextant.world.map import read_dxf
+from sextant.world.map import WorldMap, read_dxf
 from sextant.world.mission import MissionPoint
 
 log = logging.getLogger(__name__)
@@ -62,6 +71,7 @@ class Variant:
     clutter_fraction: float | None = None  # None: the hall's default leaned objects
     estimator: str = "smoother"  # "smoother" (gtsam fixed-lag) or "ekf" (the seed's baseline, §5.2)
     cad_shifts: bool = False  # per-entity CAD-shift variables: more accurate, not real time (see core)
+    survey: bool = False  # localise on the map a survey drive learned first (module notes)
 
 
 VARIANTS = (
@@ -70,7 +80,10 @@ VARIANTS = (
     Variant("clutter20", clutter_fraction=0.2),
     Variant("ekf_seed", estimator="ekf"),
     Variant("cad_shifts", cad_shifts=True),
+    Variant("surveyed", survey=True),
 )
+DEFAULT_VARIANTS = ("default", "beam_width_off", "clutter20", "ekf_seed", "cad_shifts")
+SURVEY_SEED_OFFSET = 7_000_000  # the survey robot's sensor noise and laser are its own, not the eval's
 
 
 @dataclass
@@ -97,6 +110,7 @@ class RunResult:
     statuses: list[int] = field(default_factory=list)
     sim_s: float = 0.0
     wall_s: float = 0.0
+    survey: dict[str, Any] = field(default_factory=dict)
 
 
 # ------------------------------------------------------------------------------------- the drive
@@ -132,17 +146,9 @@ def _start_pose(route: list[MissionPoint]) -> list[float]:
     return [x0, y0, yaw]  # on the first (VOID) point: the mission starts where the operator put the robot
 
 
-def run_once(
-    venue: Path, seed: int, variant: Variant, quick: bool, mission: tuple[MissionPoint, ...]
-) -> RunResult:
-    wall0 = time.perf_counter()
-    route = _route(mission, quick)
-    start = _start_pose(route)
-    robot = SimRobot(SimConfig(venue=venue, seed=seed, start=start), "r1", 0)
-    core_class = EkfCore if variant.estimator == "ekf" else EstimatorCore
-    core = core_class("r1", MapModel.from_world(read_dxf(venue / "map.dxf")), _estimator_config(variant))
-    rng = np.random.default_rng(seed + 77)
-    click = rng.normal(0.0, 1.0, 3)
+def _click(start: list[float], seed: int) -> InitialPose:
+    """The operator's click near the start pose (``INITIAL_CLICK_M``, ``INITIAL_CLICK_RAD`` off)."""
+    click = np.random.default_rng(seed + 77).normal(0.0, 1.0, 3)
     init = InitialPose(
         header=Header(stamp_ns=0),
         x_m=start[0] + click[0] * INITIAL_CLICK_M / math.sqrt(2),
@@ -150,8 +156,107 @@ def run_once(
         yaw_rad=start[2] + click[2] * INITIAL_CLICK_RAD,
     )
     init.covariance.extend(np.diag([0.2**2, 0.2**2, math.radians(5.0) ** 2]).ravel().tolist())
-    core.handle("sx/r1/initial_pose", init)
-    result = RunResult(seed, variant.name)
+    return init
+
+
+SURVEY_LANE_CLEARANCE_M = 2.0
+SURVEY_LANE_STEP_M = 5.0
+
+
+def survey_lanes(given: WorldMap, spacing_m: float = 4.0) -> list[tuple[float, float]]:
+    """A loop through the hall from the MAP (the robot's knowledge): out along a lane over 70 % of
+    the hall's length and back along the lane ``spacing_m`` beside it, the pair nearest the middle
+    that keeps ``SURVEY_LANE_CLEARANCE_M`` from every drawn segment; targets every few metres."""
+    segs = given.laser_segments()
+    x0, y0, x1, y1 = given.bounds_m()
+    xa, xb = x0 + 0.15 * (x1 - x0), x1 - 0.15 * (x1 - x0)
+    drawn = cKDTree(_sample_segments(segs.p1, segs.p2, 0.1))
+    lanes = np.arange(y0 + 5.0, y1 - 5.0 - spacing_m, 0.5)
+    for yc in sorted(lanes, key=lambda v: abs(v - 0.5 * (y0 + y1))):
+        corners = np.array([[xa, yc], [xb, yc], [xb, yc + spacing_m], [xa, yc + spacing_m], [xa, yc]])
+        pts = _sample_segments(corners[:-1], corners[1:], SURVEY_LANE_STEP_M)
+        dense = _sample_segments(corners[:-1], corners[1:], 0.25)
+        if drawn.query(dense)[0].min() > SURVEY_LANE_CLEARANCE_M:
+            return [(float(x), float(y)) for x, y in np.vstack([pts, corners[-1:]])]
+    raise ValueError(f"no lane pair {spacing_m} m apart clear by {SURVEY_LANE_CLEARANCE_M} m in the map")
+
+
+def _sample_segments(p1: np.ndarray, p2: np.ndarray, step_m: float) -> np.ndarray:
+    out = []
+    for a, b in zip(p1, p2, strict=True):
+        k = max(1, math.ceil(float(np.hypot(*(b - a))) / step_m))
+        out.append(a + np.linspace(0.0, 1.0, k, endpoint=False)[:, None] * (b - a))
+    return np.concatenate(out)
+
+
+def survey_drive(venue: Path, seed: int, route: list[MissionPoint]) -> tuple[MapModel, dict[str, Any]]:
+    """The survey: a robot of its own drives the fair's ``route`` at cruise speed, then a loop along
+    the hall (``survey_lanes``), localising on ``map.dxf``; the batch learns the entities' shifts
+    from its measurements and writes ``map-surveyed.dxf``."""
+    wall0 = time.perf_counter()
+    start = _start_pose(route)
+    robot = SimRobot(SimConfig(venue=venue, seed=SURVEY_SEED_OFFSET + seed, start=start), "r1", 0)
+    given = read_dxf(venue / "map.dxf")
+    core = EstimatorCore("r1", MapModel.from_world(given), EstimatorConfig())
+    log_ = survey.SurveyLog()
+    core.on_scan = log_.add
+    core.handle("sx/r1/initial_pose", _click(start, SURVEY_SEED_OFFSET + seed))
+    follower, pose, reached = PathFollower(), None, 0
+    targets = [(p.x_mm / 1000, p.y_mm / 1000) for p in route] + survey_lanes(given)
+    for target in targets:
+        deadline = robot.stamp_ns + 300 * NS
+        while robot.stamp_ns < deadline:
+            settling = pose is None or robot.stamp_ns < 3 * NS
+            robot.command(VelocityCommand() if settling else follower.command(pose, target, False))
+            for stream, msg in robot.advance(robot.stamp_ns + TICK_NS):
+                if stream in ("odom", "scan", "bumpers"):  # never "truth"
+                    for out in core.handle(f"sx/r1/{stream}", msg):
+                        pose = out.msg
+            if not settling and math.hypot(target[0] - pose.x_m, target[1] - pose.y_m) < 0.3:
+                reached += 1
+                break
+    drive_s = time.perf_counter() - wall0
+    solved = survey.solve(log_)
+    out = venue / "map-surveyed.dxf"
+    survey.write_surveyed(venue / "map.dxf", out, given, solved.shifts.values())
+    world, covs = survey.read_surveyed(out)
+    sigmas = [s.sigma_m for s in solved.shifts.values()]
+    conditions = {
+        "route": "the fair's route, then survey_lanes",
+        "route_points": len(targets),
+        "route_points_reached": reached,
+        "route_m": log_.travel_m,
+        "sim_s": robot.stamp_ns / NS,
+        "drive_wall_s": drive_s,
+        "solve_wall_s": time.perf_counter() - wall0 - drive_s,
+        "keyframes": solved.keyframes,
+        "measurements": solved.measurements,
+        "entities": len(solved.shifts),
+        "sigma_left_median_mm": float(np.median(sigmas)) * 1000,
+        "robot_seed": SURVEY_SEED_OFFSET + seed,
+        "sigma_floor_m": survey.SIGMA_FLOOR_M,
+        "config": dataclasses.asdict(log_.config),
+    }
+    return MapModel.from_world(world, covs), conditions
+
+
+def run_once(
+    venue: Path, seed: int, variant: Variant, quick: bool, mission: tuple[MissionPoint, ...]
+) -> RunResult:
+    wall0 = time.perf_counter()
+    route = _route(mission, quick)
+    start = _start_pose(route)
+    surveyed: dict[str, Any] = {}
+    if variant.survey:
+        model, surveyed = survey_drive(venue, seed, route)
+        wall0 = time.perf_counter()
+    else:
+        model = MapModel.from_world(read_dxf(venue / "map.dxf"))
+    robot = SimRobot(SimConfig(venue=venue, seed=seed, start=start), "r1", 0)
+    core_class = EkfCore if variant.estimator == "ekf" else EstimatorCore
+    core = core_class("r1", model, _estimator_config(variant))
+    core.handle("sx/r1/initial_pose", _click(start, seed))
+    result = RunResult(seed, variant.name, survey=surveyed)
     truth: dict[int, Any] = {}
     follower = PathFollower()
     pose: PoseEstimate | None = None
@@ -318,8 +423,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--quick", action="store_true", help=f"a sub-fair of the first {QUICK_POINTS} COORD points"
     )
     p.add_argument("--seeds", default="1000,1001,1002", help="comma-separated; reported figures use >= 1000")
+    p.add_argument("--variants", default=",".join(DEFAULT_VARIANTS), help=",".join(v.name for v in VARIANTS))
     p.add_argument(
-        "--variants", default=",".join(v.name for v in VARIANTS), help=",".join(v.name for v in VARIANTS)
+        "--survey",
+        action="store_true",
+        help="also run 'surveyed': a survey drive of the same hall first, the eval on the map it learned",
     )
     p.add_argument("--json", required=True, type=Path, help="metrics output; PNGs are written beside it")
 
@@ -330,7 +438,11 @@ def run(args: argparse.Namespace) -> int:
     seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     if any(s < 1000 for s in seeds):
         log.warning("seeds below 1000 are for tuning: these figures must not be reported")
-    chosen = [v for v in VARIANTS if v.name in args.variants.split(",")]
+    names = set(args.variants.split(",")) | ({"surveyed"} if args.survey else set())
+    unknown = names - {v.name for v in VARIANTS}
+    if unknown:
+        raise CommandError(f"--variants: unknown {', '.join(sorted(unknown))}")
+    chosen = [v for v in VARIANTS if v.name in names]
     wall0 = time.perf_counter()
     out: dict[str, Any] = {"scenario": args.scenario, "quick": args.quick, "variants": {}}
     with tempfile.TemporaryDirectory() as tmp:
@@ -350,7 +462,10 @@ def run(args: argparse.Namespace) -> int:
                 )
                 runs.append(r)
             m = metrics(runs, coord_ids)
+            if variant.survey:
+                m["surveys"] = [{"seed": r.seed, **r.survey} for r in runs]
             errors = np.array(m.pop("_errors_mm")).reshape(-1, 2)
+            m["errors_xy_mm"] = errors.tolist()  # per point, so that runs of single seeds pool exactly
             out["variants"][variant.name] = m
             plots.write_histograms(
                 args.json.with_name(f"{args.json.stem}-{variant.name}-hist.png"), errors, variant.name

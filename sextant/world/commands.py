@@ -32,6 +32,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     check.add_argument("--json", action="store_true", help="print the summary as JSON")
     check.set_defaults(func=run_check)
+    from sextant.services.estimator import survey_command  # the venue survey: the estimator's batch
+
+    survey_command.register(map_sub)
 
 
 def run_check(args: argparse.Namespace) -> int:

@@ -31,6 +31,7 @@ from __future__ import annotations
 import dataclasses
 import logging
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import gtsam
@@ -243,6 +244,19 @@ class ScanReport:
     kinds: dict[str, int] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class ScanRecord:
+    """One processed scan as a venue survey keeps it (``EstimatorCore.on_scan``): the odometry pose
+    at the scan, the pose it was predicted at (where its features were extracted), the optimised pose,
+    and the measurements that passed the residual test, before view weighting."""
+
+    stamp_ns: int
+    odom: np.ndarray
+    predicted: np.ndarray
+    pose: np.ndarray
+    measurements: tuple[Measurement, ...]
+
+
 class PoseGraph:
     """The fixed-lag smoother and the bookkeeping of keys and stamps.
 
@@ -387,6 +401,9 @@ class EstimatorCore:
         self._global: GlobalRequest | None = None
         self._global_search: GlobalSearch | None = None
         self._global_out: list[Output] = []
+        self.on_scan: Callable[[ScanRecord], None] | None = None
+        """Called with every processed scan (a venue survey's log); None: nothing kept."""
+        self._accepted: list[Measurement] = []
 
     @property
     def map_cov(self) -> np.ndarray:
@@ -496,6 +513,8 @@ class EstimatorCore:
         report.stamp_ns = stamp
         pose, cov = self._optimise(stamp, pred, factors)
         self._last = (stamp, odom_now, pose, cov)
+        if self.on_scan is not None:
+            self.on_scan(ScanRecord(stamp, odom_now, pred, pose, tuple(self._accepted)))
         self.scans_processed += 1
         self._last_scan_ns = stamp
         if report.measurements:
@@ -552,12 +571,14 @@ class EstimatorCore:
         t = graph.time_s(self._stamp_ns)
         shifts = self.config.cad_shift_variables
         laser = _compose(pred, np.array([self.config.mount_x_m, self.config.mount_y_m, 0.0]))
+        self._accepted = []
         for m in self.extractor.extract(beams, pred, pos_sigma, yaw_sigma):
             shift = graph.shift(m.feature, t) if shifts else fx.NO_SHIFT
             if self.config.robust and not _passes(m, pred, pred_cov, graph.bias, shift):
                 report.rejected += 1
                 continue
             self._floor.add(m, pred, t)
+            self._accepted.append(m)
             m = self._views.weigh(m, laser, pred, t)
             shift_key = graph.shift_key(m.feature, t) if shifts else None
             bias_key = graph.bias_key

@@ -37,7 +37,7 @@ from scipy.spatial import cKDTree
 
 from sextant.services.estimator import factors as fx
 from sextant.services.estimator.laser import Beams, beam_width_angles
-from sextant.services.estimator.mapmodel import MapModel, Pillar
+from sextant.services.estimator.mapmodel import Entity, MapModel, Pillar
 from sextant.world.map import Arc
 
 PERPENDICULAR_LIMIT_RAD = math.radians(15.0)
@@ -88,6 +88,7 @@ class WallMeasurement:
     points: int
     robust: bool = True
     feature: int = -1  # the map entity (its CAD shift variable); -1: none
+    cad_cov_m2: np.ndarray | None = None  # the entity's CAD error (map frame); None: MAP_SIGMA_M round
 
     def factor(self, key: int, bias_key: int | None, shift_key: int | None):
         return fx.wall_factor(
@@ -104,8 +105,7 @@ class WallMeasurement:
 
     def map_cov(self, pose: np.ndarray) -> np.ndarray:
         """The part of the covariance that is the map line's CAD error (the same on every scan)."""
-        Hs = self.shift_jacobian(pose)
-        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
+        return _cad_share(self.shift_jacobian(pose), self.cad_cov_m2)
 
 
 @dataclass(frozen=True)
@@ -119,6 +119,7 @@ class PointMeasurement:
     robust: bool = True
     mount_m: np.ndarray = field(default_factory=lambda: np.zeros(2))  # the laser, robot frame
     feature: int = -1  # the map entity (its CAD shift variable); -1: none (grid points)
+    cad_cov_m2: np.ndarray | None = None  # the entity's CAD error (map frame); None: MAP_SIGMA_M round
 
     def factor(self, key: int, bias_key: int | None, shift_key: int | None):
         return fx.point_factor(
@@ -135,8 +136,7 @@ class PointMeasurement:
 
     def map_cov(self, pose: np.ndarray) -> np.ndarray:
         """The part of the covariance that is the point's CAD error (the same on every scan)."""
-        Hs = self.shift_jacobian(pose)
-        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
+        return _cad_share(self.shift_jacobian(pose), self.cad_cov_m2)
 
 
 @dataclass(frozen=True)
@@ -149,6 +149,7 @@ class BearingMeasurement:
     points: int
     robust: bool = True
     feature: int = -1
+    cad_cov_m2: np.ndarray | None = None  # the pillar's CAD error (map frame); None: MAP_SIGMA_M round
 
     @property
     def cov(self) -> np.ndarray:
@@ -170,11 +171,17 @@ class BearingMeasurement:
 
     def map_cov(self, pose: np.ndarray) -> np.ndarray:
         """The part of the covariance that is the pillar's CAD error (the same on every scan)."""
-        Hs = self.shift_jacobian(pose)
-        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
+        return _cad_share(self.shift_jacobian(pose), self.cad_cov_m2)
 
 
 Measurement = WallMeasurement | PointMeasurement | BearingMeasurement
+
+
+def _cad_share(Hs: np.ndarray, cad_cov_m2: np.ndarray | None) -> np.ndarray:
+    """Hs Sigma Hs^T: what the entity's CAD error (covariance Sigma, map frame) puts into the error."""
+    if cad_cov_m2 is None:
+        return fx.MAP_SIGMA_M**2 * Hs @ Hs.T
+    return Hs @ cad_cov_m2 @ Hs.T
 
 
 # --------------------------------------------------------------------------------- pillar outlines
@@ -258,7 +265,8 @@ class FeatureExtractor:
         self._tree = cKDTree(pts_r)
         self._range_of = dict(zip(beams.index.tolist(), beams.range_m.tolist(), strict=True))
         self._beam_count = beams.beam_count
-        R = _rot(pose[2])
+        self._R = _rot(pose[2])  # robot -> map axes, for each entity's surveyed CAD covariance
+        R = self._R
         pts_w = pts_r @ R.T + pose[:2]
         used = np.zeros(len(beams), bool)
         out: list[Measurement] = []
@@ -268,6 +276,16 @@ class FeatureExtractor:
         if not self.config.robust:
             out = [dataclasses.replace(m, robust=False) for m in out]
         return out
+
+    def _cad_cov(self, entity: Entity) -> np.ndarray | None:
+        """The entity's surveyed CAD covariance (map frame); None: ``MAP_SIGMA_M`` round."""
+        return self.model.map_cov_m2.get(entity) if self.model.map_cov_m2 else None
+
+    def _cad_var(self, cad: np.ndarray | None, direction: np.ndarray) -> float:
+        """The CAD error's variance along ``direction`` (map frame, unit), as this scan counts it."""
+        if cad is None or not self._map_var:
+            return self._map_var
+        return float(direction @ cad @ direction)
 
     # --- walls
     def _walls(
@@ -321,7 +339,8 @@ class FeatureExtractor:
         if fit is None or fit[3] < cfg.min_wall_points:
             return None
         rho, phi, cov, n_used = fit
-        cov = cov + np.diag([self._map_var + self._bias_var, fx.WALL_ANGLE_FLOOR_RAD**2])
+        cad = self._cad_cov(("map", int(w.feature[j])))
+        cov = cov + np.diag([self._cad_var(cad, n_w) + self._bias_var, fx.WALL_ANGLE_FLOOR_RAD**2])
         return WallMeasurement(
             j,
             normal_rad,
@@ -330,6 +349,7 @@ class FeatureExtractor:
             cov,
             n_used,
             feature=int(w.feature[j]),
+            cad_cov_m2=cad,
         )
 
     # --- pillars
@@ -448,7 +468,9 @@ class FeatureExtractor:
         ub = np.array([math.cos(bearing.z_rad), math.sin(bearing.z_rad)])
         tb = np.array([-ub[1], ub[0]])
         # The bearing's sigma has the CAD error across the line of sight in it already.
-        radial_var = 1.0 / radial_info + FAR_RANGE_FLOOR_M**2 + self._bias_var + self._map_var
+        cad = bearing.cad_cov_m2
+        cad_var = self._map_var if cad is None else self._cad_var(cad, self._R @ ub)
+        radial_var = 1.0 / radial_info + FAR_RANGE_FLOOR_M**2 + self._bias_var + cad_var
         cov = radial_var * np.outer(ub, ub)
         cov = cov + (rng * bearing.sigma_rad) ** 2 * np.outer(tb, tb)
         return PointMeasurement(
@@ -460,6 +482,7 @@ class FeatureExtractor:
             int(keep.sum()),
             mount_m=origin,
             feature=pillar.index,
+            cad_cov_m2=cad,
         )
 
     def _compensated_icp(
@@ -540,7 +563,10 @@ class FeatureExtractor:
         info = (
             res.info / POINT_SIGMA_M**2 + np.eye(2) * 1e-2
         )  # a face seen alone leaves its own direction free
-        cov = np.linalg.inv(info) + self._map_var * np.eye(2) + self._bias_var * np.outer(u, u)
+        cad = self._cad_cov(("map", self.model.pillars[k].index))
+        surveyed = cad is not None and self._map_var
+        cad_r = self._R.T @ cad @ self._R if surveyed else self._map_var * np.eye(2)
+        cov = np.linalg.inv(info) + cad_r + self._bias_var * np.outer(u, u)
         cov = cov + (r * half_width_rad) ** 2 * np.outer(t, t)
         point = self.model.pillar_centres_m[k]
         return PointMeasurement(
@@ -552,6 +578,7 @@ class FeatureExtractor:
             int(res.inliers.sum()),
             mount_m=origin,
             feature=self.model.pillars[k].index,
+            cad_cov_m2=cad,
         )
 
     def _pillar_bearing(
@@ -574,11 +601,18 @@ class FeatureExtractor:
         # The silhouette's middle is not always the centre's bearing: correct by the predicted offset.
         z = mean - 0.5 * (lo + hi)
         extent = hi - lo + 2 * beams.half_width_rad
-        dist = np.linalg.norm(centre_r - origin)
-        sigma = math.sqrt(extent**2 / 12.0 / near.size + fx.BEARING_FLOOR_RAD**2 + self._map_var / dist**2)
-        point = self.model.pillar_centres_m[k]
+        sight = centre_r - origin
+        dist = np.linalg.norm(sight)
         feature = self.model.pillars[k].index
-        return BearingMeasurement(k, point, origin, float(z), sigma, int(near.size), feature=feature)
+        cad = self._cad_cov(("map", feature))
+        cad_var = self._map_var
+        if cad is not None:  # the surveyed CAD error across the line of sight
+            cad_var = self._cad_var(cad, self._R @ np.array([-sight[1], sight[0]]) / max(float(dist), 1e-9))
+        sigma = math.sqrt(extent**2 / 12.0 / near.size + fx.BEARING_FLOOR_RAD**2 + cad_var / dist**2)
+        point = self.model.pillar_centres_m[k]
+        return BearingMeasurement(
+            k, point, origin, float(z), sigma, int(near.size), feature=feature, cad_cov_m2=cad
+        )
 
     def _edges_free(self, near: np.ndarray, beams: Beams) -> bool:
         """Both beams beside the silhouette exist in the scan and read well beyond it (or nothing)."""
@@ -617,11 +651,12 @@ class FeatureExtractor:
             state.verified = state.verified or state.hits >= cfg.stick_verify_hits
             used[idx] = True
             if state.verified:
-                out.append(
-                    _stick_measurement(
-                        int(i), grid[i], centre, origin, beams.half_width_rad, idx.size, self._bias_var
-                    )
+                cad = self._cad_cov(("stick", int(i)))
+                cad_r = None if cad is None else R.T @ cad @ R
+                m = _stick_measurement(
+                    int(i), grid[i], centre, origin, beams.half_width_rad, idx.size, self._bias_var, cad_r
                 )
+                out.append(dataclasses.replace(m, cad_cov_m2=cad) if cad is not None else m)
         return out
 
     def _find_stick(
@@ -659,13 +694,16 @@ def _stick_measurement(
     half_width: float,
     n: int,
     bias_var: float = fx.RANGE_BIAS_SIGMA_M**2,
+    cad_cov_r: np.ndarray | None = None,
 ) -> PointMeasurement:
+    """A verified stick's position; its grid point's CAD error ``cad_cov_r`` (robot frame) or the default."""
     u = (centre - origin) / max(np.linalg.norm(centre - origin), 1e-9)
     v = np.array([-u[1], u[0]])
     r = float(np.linalg.norm(centre - origin))
     along = POINT_SIGMA_M**2 + bias_var
     across = (r * half_width) ** 2 / 3.0 + 0.005**2
-    cov = along * np.outer(u, u) + across * np.outer(v, v) + fx.MAP_SIGMA_M**2 * np.eye(2)
+    cad = fx.MAP_SIGMA_M**2 * np.eye(2) if cad_cov_r is None else cad_cov_r
+    cov = along * np.outer(u, u) + across * np.outer(v, v) + cad
     return PointMeasurement("stick", i, grid_m, centre, cov, n, mount_m=origin)
 
 

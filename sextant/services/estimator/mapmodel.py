@@ -4,12 +4,16 @@ Built once from a ``WorldMap`` read from ``map.dxf``. Walls are every straight p
 wall, sliding wall or building outline; pillars keep their lines and arcs (the seed fits them exactly,
 §4.2.2). Surface properties travel with each part so the beam-width model is applied only where the
 reflectivity is known (§4.1).
+
+Each entity's CAD error is ``factors.MAP_SIGMA_M`` unless a venue survey says what is left of it
+(``map_cov_m2``: a 2 x 2 covariance, map frame, per ``Entity``; ``survey.read_surveyed``).
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -17,6 +21,9 @@ from sextant.world.map import Arc, FeatureKind, Line, WorldMap
 
 WALL_KINDS = (FeatureKind.WALL, FeatureKind.SLIDING, FeatureKind.BUILDING)
 MIN_WALL_LENGTH_M = 0.5
+
+Entity = tuple[str, int]
+"""A map entity whose CAD error is one rigid shift: ("map", feature index) or ("stick", grid index)."""
 
 
 @dataclass(frozen=True)
@@ -60,12 +67,23 @@ class MapModel:
     pillar_centres_m: np.ndarray
     grid_m: np.ndarray
     bounds_m: tuple[float, float, float, float]
+    map_cov_m2: Mapping[Entity, np.ndarray] = field(default_factory=dict)
+    """Per entity, the covariance of its CAD error where a survey measured it (the rest: the default)."""
 
     @staticmethod
-    def from_world(world: WorldMap) -> MapModel:
+    def from_world(world: WorldMap, map_cov_m2: Mapping[Entity, np.ndarray] | None = None) -> MapModel:
         return MapModel(
-            _walls(world), *_pillars(world), _grid(world), tuple(float(v) for v in world.bounds_m())
+            _walls(world),
+            *_pillars(world),
+            _grid(world),
+            tuple(float(v) for v in world.bounds_m()),
+            dict(map_cov_m2 or {}),
         )
+
+    def entity_cov(self, entity: Entity, default_sigma_m: float) -> np.ndarray:
+        """The covariance of the entity's CAD error (map frame): surveyed, or ``default_sigma_m`` round."""
+        cov = self.map_cov_m2.get(entity)
+        return default_sigma_m**2 * np.eye(2) if cov is None else cov
 
 
 def _walls(world: WorldMap) -> WallLines:
