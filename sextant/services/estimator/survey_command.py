@@ -125,9 +125,12 @@ def _robot(messages: list[tuple[str, Message]], wanted: str | None, path: Path) 
         return complete[0]
     if not complete:
         have = "; ".join(f"{r}: {', '.join(sorted(s))}" for r, s in sorted(streams.items())) or "none"
-        who = f"robot {wanted!r}" if wanted else "any robot"
+        who = f"robot {wanted!r} does not have both" if wanted else "no robot has both"
         need = " and ".join(f"sx/<robot>/{s}" for s in NEEDED)
-        raise CommandError(f"{path}: a survey needs {need}; the recording has none for {who} ({have})")
+        raise CommandError(
+            f"{path}: a survey needs {need} of one robot; {who} (streams recorded: {have};"
+            " record them with `sextant record 'sx/<robot>/**'`)"
+        )
     raise CommandError(f"{path}: several robots have odom and scan ({', '.join(complete)}): give --robot")
 
 
