@@ -345,23 +345,6 @@ def test_localised_over_the_gate_the_first_look_around_starts_without_waiting():
     assert phases == [Phase.LOOK, Phase.SETTLE]
 
 
-def test_a_look_around_turns_a_quarter_towards_the_side_the_map_sees_when_that_is_enough():
-    # Pillars only to the robot's right (south): a quarter turn clockwise shows them.
-    hall = WorldMap((wall(-50.0, 6.0, 60.0, 6.0), pillar(4.0, -8.0), pillar(12.0, -8.0), pillar(20.0, -8.0)))
-    turns = []
-    for margin in (0.2, 0.0):
-        config = MissionConfig(settle_still_s=3.0, look_over_gate_s=0.3, look_quarter_margin=margin)
-        core = MissionCore(R, config, _points(), "job", view=MapView(hall))
-        feed = Feed(core, *RUNUP_START)
-        feed.variance = 0.02**2
-        core.handle(f"sx/{R}/mission_cmd", MissionCommand(state=MissionState.MISSION_STATE_RUNNING))
-        feed.cycle(20)
-        assert core.phase == Phase.LOOK and core._attempt is not None
-        turns.append((core._attempt.look_left_rad, core._attempt.look_sign))
-        assert _streams(feed.cycle(1), "cmd_vel")[-1].angular_radps == turns[-1][1] * config.look_radps
-    assert turns == [(math.pi / 2, -1.0), (2 * math.pi, 1.0)]
-
-
 def test_a_crosswise_attempt_that_cannot_get_there_fails_the_point_for_its_pose_not_as_unreachable():
     core, feed = _crosswise_core(crosswise=True)
     assert core._attempt is not None and core._attempt.number == 3

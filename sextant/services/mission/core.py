@@ -119,13 +119,10 @@ class MissionConfig:
     (with ``look_over_gate_s`` 0.3): 9 looks in 39.9 s against 10 in 56.4 s, 915.9 -> 902.5 s,
     mean 8.3 -> 8.65 mm (50 marks, std 3.3-3.5 mm: within the noise). The look brakes into the
     end of its turn at ``turn_decel_radps2`` (seed 7: align 34.7 -> 14.9 s, 902.5 -> 892.9 s, mean
-    8.48 mm; seed 1000's full fair without it: align 942 -> 1337 s, most likely the overshoot)."""
-    look_quarter_margin: float = 0.0
-    """With the map: a look-around turns only a quarter towards one side, and back, when the map
-    says the laser sees from that (with what is in view now) a weakest-direction sigma at most
-    this fraction above a full turn's (0: always the full turn; see ``visibility``). Not adopted:
-    0.15 on tuning seed 7's quick fair cut the looks' time 39.9 -> 14.5 s but brought 3 gate
-    refusals (0 before) and took 946.4 s against 902.5 s."""
+    8.48 mm; seed 1000's full fair without it: align 942 -> 1337 s, most likely the overshoot).
+    Tried and removed: a quarter-turn look towards the side where the map shows the laser nearly as
+    much as a full turn (within 15 %): seed 7's looks 39.9 -> 14.5 s, but 3 gate refusals (0 before)
+    and 946.4 s against 902.5 s."""
     max_bumps_per_point: int = 3
     recover_s: float = 1.5
     occupied_check_m: float = 6.0
@@ -206,8 +203,8 @@ class MissionConfig:
             )
         if self.settle_still_s and self.settle_still_s <= self.settle_s:
             raise ValueError("settle_still_s: must be above settle_s (or 0: no look-around)")
-        if self.look_over_gate_s < 0 or self.look_quarter_margin < 0 or self.max_looks < 0:
-            raise ValueError("look_over_gate_s, look_quarter_margin, max_looks: must not be negative")
+        if self.look_over_gate_s < 0 or self.max_looks < 0:
+            raise ValueError("look_over_gate_s, max_looks: must not be negative")
         if self.gate_wait_s <= self.settle_s:
             raise ValueError("gate_wait_s: must be above settle_s")
         if min(self.turn_radps, self.turn_decel_radps2, self.look_radps, self.align_tol_rad) <= 0:
@@ -262,8 +259,6 @@ class Attempt:
     look_left_rad: float = 0.0
     """How much of the look-around's full turn is still to go."""
     look_yaw_rad: float = 0.0
-    look_sign: float = 1.0
-    """The look-around's turning direction (+1: anticlockwise)."""
     looks: int = 0
     """Look-arounds begun in this attempt."""
     flying: bool = False
@@ -834,7 +829,7 @@ class MissionCore:
                 if self.listener is not None:
                     self.listener("look", att, self.settle.reason)
                 self.phase, att.look_yaw_rad = Phase.LOOK, self.pose.yaw_rad
-                att.look_left_rad, att.look_sign = self._look_turn(self.pose)
+                att.look_left_rad = 2 * math.pi
                 return self._look()
             return [self._stop_cmd()]
         gate = pose_gate(self._estimate, self.now_ns, cfg.marking)
@@ -863,19 +858,7 @@ class MissionCore:
         # Braking into the end of the turn (as ``_turn_rate``): no overshoot for the align to undo.
         cfg = self.config
         w = min(cfg.look_radps, math.sqrt(2.0 * cfg.turn_decel_radps2 * att.look_left_rad))
-        return [self._vel(0.0, att.look_sign * max(w, 0.06))]
-
-    def _look_turn(self, pose: Pose2) -> tuple[float, float]:
-        """How far and which way to look around: a full turn, or (``look_quarter_margin``) a
-        quarter turn towards the side where the map says the laser sees nearly as much."""
-        margin, view, mount = self.config.look_quarter_margin, self.approach.view, self.approach.mount
-        if not margin or view is None:
-            return 2 * math.pi, 1.0
-        lasers = [Pose2(pose.x_m, pose.y_m, pose.yaw_rad + k * math.pi / 2).compose(mount) for k in range(4)]
-        full = view.view(lasers).sigma_m
-        left, right = view.view(lasers[:2]).sigma_m, view.view([lasers[0], lasers[3]]).sigma_m
-        best, sign = (left, 1.0) if left <= right else (right, -1.0)
-        return (math.pi / 2, sign) if best <= full * (1.0 + margin) else (2 * math.pi, 1.0)
+        return [self._vel(0.0, max(w, 0.06))]
 
     def _runup(self) -> list[Output]:
         att, pose, mk = self._attempt, self.pose, self.config.marking
