@@ -38,6 +38,7 @@ from sextant.drivers.sim.robot import NS, SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
 from sextant.eval import plots
+from sextant.eval.localization import survey_drive
 from sextant.paths import git_commit
 from sextant.schemas import (
     GroundTruthPose,
@@ -161,10 +162,13 @@ class EstimatorPose:
         stamp_ns: int,
         seed: int,
         config: EstimatorConfig | None = None,
+        model: MapModel | None = None,
     ) -> None:
+        """``model``: the map the estimator localises on (default: the venue's ``map.dxf``)."""
         self.robot = robot
         self.config = config or EstimatorConfig()
-        self.core = EstimatorCore(robot, MapModel.from_world(read_dxf(venue / "map.dxf")), self.config)
+        model = model or MapModel.from_world(read_dxf(venue / "map.dxf"))
+        self.core = EstimatorCore(robot, model, self.config)
         click = np.random.default_rng(seed + 77).normal(0.0, 1.0, 3)
         init = InitialPose(
             x_m=start[0] + click[0] * INITIAL_CLICK_M / math.sqrt(2),
@@ -332,17 +336,18 @@ def run_mission(
     map_check: bool = True,
     diagnostics: GateDiagnostics | None = None,
     map_view: bool = True,
+    map_name: str = "map.dxf",
 ) -> MarkingRun:
     """Run the mission core against the simulated robot in lock-step until done or ``time_limit_s``.
 
     ``poses`` defaults to the labelled noisy truth (3 mm); ``start`` to :func:`operator_start`;
-    ``map_check``: the mission checks each mark's scan against the venue's ``map.dxf``;
+    ``map_check``: the mission checks each mark's scan against the venue's map ``map_name``;
     ``map_view``: the mission predicts from it what the laser will see on each approach."""
     t0 = 1_700_000_000 * NS
     start = start or operator_start(points, config)
     sim = SimRobot(SimConfig(venue=venue, start=start, seed=seed), robot, t0)
     cfg = config or MissionConfig()
-    given = read_dxf(venue / "map.dxf")
+    given = read_dxf(venue / map_name)
     surfaces = MapSurfaces(given, cfg.map_check.sample_m) if map_check else None
     core = MissionCore(robot, cfg, points, "eval", surfaces, MapView(given) if map_view else None)
     poses = poses or NoisyTruthPose(robot, seed=seed + 7)
@@ -609,6 +614,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="KEY=VALUE",
         help="set a number or flag of the [mission] table (tuning; repeatable; in the conditions)",
     )
+    parser.add_argument(
+        "--survey",
+        action="store_true",
+        help="survey the venue first (a drive of the fair's route and a hall loop, `sextant map survey`'s "
+        "batch) and run the estimator and the mission on the map it learned (map-surveyed.dxf)",
+    )
     parser.add_argument("--time-limit-h", type=float, default=5.0, help="simulated hours per seed")
     parser.add_argument("--json", type=Path, required=True, help="write the metrics here (plots beside)")
     parser.add_argument(
@@ -655,6 +666,7 @@ def run(args: argparse.Namespace) -> int:
     if args.venue and len(seeds) > 1:
         raise SystemExit("--venue: only with a single seed")
     n = args.points or (QUICK_POINTS if args.quick else 0)
+    args.survey_conditions = {}
     runs, per_seed = [], []
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
@@ -689,8 +701,12 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
         points = planned
     start = operator_start(points)
     poses: PoseSource
+    map_name, model = "map.dxf", None
+    if args.survey:  # the venue surveyed first: estimator and mission on the map it learned
+        model, args.survey_conditions[seed] = survey_drive(venue, seed, points)
+        map_name = "map-surveyed.dxf"
     if args.pose == "estimator":
-        poses = EstimatorPose("r1", venue, start, 1_700_000_000 * NS, seed)
+        poses = EstimatorPose("r1", venue, start, 1_700_000_000 * NS, seed, model=model)
     else:
         poses = NoisyTruthPose("r1", args.sigma_mm / 1e3, seed=seed + 7)
     diagnostics = None
@@ -712,6 +728,7 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
         time_limit_s=args.time_limit_h * 3600,
         map_check=args.map_check == "on",
         diagnostics=diagnostics,
+        map_name=map_name,
     )
     if diagnostics is not None:
         diagnostics.finish(one)
@@ -739,7 +756,9 @@ def _conditions(
         "seeds": seeds,
         "points_limit": n or "all",
         "order": f"{args.order} (planned: `sextant mission plan`, block order only, first block first)",
-        "map": "map.dxf of the generated venue (CAD error, moved walls, missing/extra objects)",
+        "map": "map.dxf of the generated venue (CAD error, moved walls, missing/extra objects)"
+        + (", surveyed first: map-surveyed.dxf (see survey)" if args.survey else ""),
+        "survey": args.survey_conditions or None,
         "sensors": {k: str(v) for k, v in dataclasses.asdict(SimConfig()).items()},
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
         "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
