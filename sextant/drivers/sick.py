@@ -537,21 +537,28 @@ class LmsDriver:
         while not self.link.stop.is_set():
             data = self.link.read()
             read_ns = self.now_ns()
-            for frame in self.scanner.feed(data):
-                if self._handle(decode_reply(frame), len(frame), read_ns):
+            frames = list(self.scanner.feed(data))
+            # Frames read together left the scanner one after another: each started this many bytes
+            # before the read's end (a reader that fell behind must not give two scans one stamp).
+            behind = sum(len(f) for f in frames)
+            for frame in frames:
+                if self._handle(decode_reply(frame), behind, read_ns):
                     last_scan = time.monotonic()
+                behind -= len(frame)
             self.events.scanner_counters(self.scanner.counters)
             if time.monotonic() - last_scan > self.config.data_timeout_s:
                 raise self.link.reset(
                     f"no scan from {self.config.serial.port} for {self.config.data_timeout_s:.1f} s"
                 )
 
-    def _handle(self, reply: Reply, frame_bytes: int, read_ns: int) -> bool:
-        """Publish a scan telegram (or keep a partial one); True if it was good scan data."""
+    def _handle(self, reply: Reply, bytes_behind: int, read_ns: int) -> bool:
+        """Publish a scan telegram (or keep a partial one); True if it was good scan data.
+
+        ``bytes_behind``: the bytes from the telegram's first to the last one read at ``read_ns``."""
         if reply.command != REPLY_SCAN:
             return False
         # When the telegram's first byte left the scanner, i.e. just after its last beam was taken.
-        sent_ns = read_ns - round(frame_bytes * 10.0 / self.expected_baud * 1e9)
+        sent_ns = read_ns - round(bytes_behind * 10.0 / self.expected_baud * 1e9)
         try:
             telegram = decode_scan(reply)
             if telegram.partial:
