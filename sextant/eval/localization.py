@@ -146,11 +146,11 @@ def _start_pose(route: list[MissionPoint]) -> list[float]:
     return [x0, y0, yaw]  # on the first (VOID) point: the mission starts where the operator put the robot
 
 
-def _click(start: list[float], seed: int) -> InitialPose:
+def operator_click(start: list[float], seed: int, stamp_ns: int = 0) -> InitialPose:
     """The operator's click near the start pose (``INITIAL_CLICK_M``, ``INITIAL_CLICK_RAD`` off)."""
     click = np.random.default_rng(seed + 77).normal(0.0, 1.0, 3)
     init = InitialPose(
-        header=Header(stamp_ns=0),
+        header=Header(stamp_ns=stamp_ns),
         x_m=start[0] + click[0] * INITIAL_CLICK_M / math.sqrt(2),
         y_m=start[1] + click[1] * INITIAL_CLICK_M / math.sqrt(2),
         yaw_rad=start[2] + click[2] * INITIAL_CLICK_RAD,
@@ -200,7 +200,7 @@ def survey_drive(venue: Path, seed: int, route: list[MissionPoint]) -> tuple[Map
     core = EstimatorCore("r1", MapModel.from_world(given), EstimatorConfig())
     log_ = survey.SurveyLog()
     core.on_scan = log_.add
-    core.handle("sx/r1/initial_pose", _click(start, SURVEY_SEED_OFFSET + seed))
+    core.handle("sx/r1/initial_pose", operator_click(start, SURVEY_SEED_OFFSET + seed))
     follower, pose, reached = PathFollower(), None, 0
     targets = [(p.x_mm / 1000, p.y_mm / 1000) for p in route] + survey_lanes(given)
     for target in targets:
@@ -255,7 +255,7 @@ def run_once(
     robot = SimRobot(SimConfig(venue=venue, seed=seed, start=start), "r1", 0)
     core_class = EkfCore if variant.estimator == "ekf" else EstimatorCore
     core = core_class("r1", model, _estimator_config(variant))
-    core.handle("sx/r1/initial_pose", _click(start, seed))
+    core.handle("sx/r1/initial_pose", operator_click(start, seed))
     result = RunResult(seed, variant.name, survey=surveyed)
     truth: dict[int, Any] = {}
     follower = PathFollower()

@@ -38,11 +38,10 @@ from sextant.drivers.sim.robot import NS, SimConfig, SimRobot
 from sextant.drivers.sim.venues.common import write_venue
 from sextant.drivers.sim.venues.hall import make_hall
 from sextant.eval import plots
-from sextant.eval.localization import survey_drive
+from sextant.eval.localization import INITIAL_CLICK_M, INITIAL_CLICK_RAD, operator_click, survey_drive
 from sextant.paths import git_commit
 from sextant.schemas import (
     GroundTruthPose,
-    InitialPose,
     MarkResult,
     MissionCommand,
     MissionState,
@@ -68,10 +67,6 @@ QUICK_POINTS = 50
 PROGRESS_S = 600
 """A progress line in the log every this many simulated seconds."""
 TICK_NS = NS // 20
-INITIAL_CLICK_M = 0.10
-"""The operator's click on the map is this far off (position), and"""
-INITIAL_CLICK_RAD = math.radians(2.0)
-"""this far in heading."""
 BEHIND_FIRST_LINE_M = 0.3
 """Where the operator puts the robot: this far behind the run-up of the first point (which may
 start a metre from a wall)."""
@@ -169,14 +164,7 @@ class EstimatorPose:
         self.config = config or EstimatorConfig()
         model = model or MapModel.from_world(read_dxf(venue / "map.dxf"))
         self.core = EstimatorCore(robot, model, self.config)
-        click = np.random.default_rng(seed + 77).normal(0.0, 1.0, 3)
-        init = InitialPose(
-            x_m=start[0] + click[0] * INITIAL_CLICK_M / math.sqrt(2),
-            y_m=start[1] + click[1] * INITIAL_CLICK_M / math.sqrt(2),
-            yaw_rad=start[2] + click[2] * INITIAL_CLICK_RAD,
-        )
-        init.header.stamp_ns = stamp_ns
-        init.covariance.extend(np.diag([0.2**2, 0.2**2, math.radians(5.0) ** 2]).ravel().tolist())
+        init = operator_click(start, seed, stamp_ns)
         self.core.handle(f"sx/{robot}/initial_pose", init)
         self.label = "estimator (EstimatorCore on map.dxf, operator click 10 cm / 2 deg off)"
 
@@ -666,12 +654,11 @@ def run(args: argparse.Namespace) -> int:
     if args.venue and len(seeds) > 1:
         raise SystemExit("--venue: only with a single seed")
     n = args.points or (QUICK_POINTS if args.quick else 0)
-    args.survey_conditions = {}
-    runs, per_seed = [], []
+    runs, per_seed, surveys = [], [], {}
     with tempfile.TemporaryDirectory() as tmp:
         for seed in seeds:
             venue = args.venue or _make_venue(Path(tmp) / str(seed), seed)
-            one = _run_seed(venue, seed, n, args)
+            one, surveys[seed] = _run_seed(venue, seed, n, args)
             runs.append(one)
             per_seed.append({"seed": seed, **metrics(one)})
             log.info(
@@ -680,7 +667,7 @@ def run(args: argparse.Namespace) -> int:
     figures = pooled(runs, per_seed)
     figures["targets"] = verdicts(figures, full=n == 0)
     figures["per_seed"] = per_seed
-    figures["conditions"] = _conditions(args, seeds, n, runs[0].pose_label, time.monotonic() - wall0)
+    figures["conditions"] = _conditions(args, seeds, n, runs[0].pose_label, time.monotonic() - wall0, surveys)
     _print_table(figures)
     args.json.parent.mkdir(parents=True, exist_ok=True)
     args.json.write_text(json.dumps(figures, indent=2))
@@ -689,7 +676,10 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> MarkingRun:
+def _run_seed(
+    venue: Path, seed: int, n: int, args: argparse.Namespace
+) -> tuple[MarkingRun, dict[str, Any] | None]:
+    """One seed's mission, and the survey's conditions (``--survey``; else None)."""
     points = read_mission(venue / "mission.xml")
     if n:
         points = first_coords(points, n)
@@ -701,9 +691,9 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
         points = planned
     start = operator_start(points)
     poses: PoseSource
-    map_name, model = "map.dxf", None
+    map_name, model, surveyed = "map.dxf", None, None
     if args.survey:  # the venue surveyed first: estimator and mission on the map it learned
-        model, args.survey_conditions[seed] = survey_drive(venue, seed, points)
+        model, surveyed = survey_drive(venue, seed, points)
         map_name = "map-surveyed.dxf"
     if args.pose == "estimator":
         poses = EstimatorPose("r1", venue, start, 1_700_000_000 * NS, seed, model=model)
@@ -732,7 +722,7 @@ def _run_seed(venue: Path, seed: int, n: int, args: argparse.Namespace) -> Marki
     )
     if diagnostics is not None:
         diagnostics.finish(one)
-    return one
+    return one, surveyed
 
 
 def _plots(json_path: Path, runs: list[MarkingRun]) -> None:
@@ -748,7 +738,12 @@ def _make_venue(directory: Path, seed: int) -> Path:
 
 
 def _conditions(
-    args: argparse.Namespace, seeds: list[int], n: int, pose_label: str, wall_s: float
+    args: argparse.Namespace,
+    seeds: list[int],
+    n: int,
+    pose_label: str,
+    wall_s: float,
+    surveys: dict[int, dict[str, Any] | None],
 ) -> dict[str, object]:
     return {
         "pose_source": pose_label,
@@ -758,7 +753,7 @@ def _conditions(
         "order": f"{args.order} (planned: `sextant mission plan`, block order only, first block first)",
         "map": "map.dxf of the generated venue (CAD error, moved walls, missing/extra objects)"
         + (", surveyed first: map-surveyed.dxf (see survey)" if args.survey else ""),
-        "survey": args.survey_conditions or None,
+        "survey": {seed: c for seed, c in surveys.items() if c} or None,
         "sensors": {k: str(v) for k, v in dataclasses.asdict(SimConfig()).items()},
         "start": f"operator_start: on the first line, {BEHIND_FIRST_LINE_M} m behind its run-up",
         "initial_click": {"position_m": INITIAL_CLICK_M, "heading_rad": INITIAL_CLICK_RAD},
