@@ -2,12 +2,20 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
+import pytest
 
 from sextant.services.mission.grid import GridConfig, OccupancyGrid
-from sextant.services.mission.navigation import Mode, NavConfig, Navigator, open_space_direction
+from sextant.services.mission.navigation import (
+    Mode,
+    NavConfig,
+    Navigator,
+    grid_path,
+    open_space_direction,
+)
 from sextant.world.geometry import Pose2, wrap_angle
 
 DT_S = 0.05
@@ -72,3 +80,41 @@ def test_no_way_through_is_reported_blocked():
     nav = Navigator(NavConfig())
     blocked = [nav.step(k * DT_S, Pose2(0, 0, 0), (0.0, 0.0), (8.0, 0.0), grid).blocked for k in range(5)]
     assert all(blocked) or nav.path is None
+
+
+def _length_m(path: np.ndarray) -> float:
+    return float(np.hypot(*np.diff(path, axis=0).T).sum())
+
+
+def test_the_windowed_path_is_as_short_as_the_whole_grids_in_clutter():
+    rng = np.random.default_rng(3)
+    grid = _grid([(float(x), float(y), 0.3) for x, y in rng.uniform([-8, -10], [16, 10], (60, 2))])
+    free_of = [(0.0, 0.0), (8.0, 0.5), (3.0, -6.0), (12.0, 6.0)]
+    for start, goal in itertools.pairwise(free_of):
+        windowed = grid_path(grid, start, goal, 0.38)
+        whole = grid_path(grid, start, goal, 0.38, margin_m=100.0)
+        assert (windowed is None) == (whole is None)
+        if whole is not None:
+            assert _length_m(windowed) == pytest.approx(_length_m(whole), abs=0.05)
+            assert np.allclose(windowed[0], start, atol=0.1) and np.allclose(windowed[-1], goal, atol=0.1)
+
+
+def test_a_detour_beyond_the_search_box_is_still_found_on_the_whole_grid():
+    # A wall 20 m long across the way, open only 9 m beyond the box round start and goal.
+    wall = [(4.0, y, 0.15) for y in np.arange(-12.0, 8.0, 0.1)]
+    grid = _grid(wall)
+    path = grid_path(grid, (2.0, 0.0), (6.0, 0.0), 0.38, margin_m=2.0)
+    assert path is not None and path[:, 1].max() > 8.0
+    assert grid.clearance_at(path).min() > 0.38
+
+
+def test_a_goal_with_no_way_to_it_is_searched_again_once_per_replan_period():
+    ring = [
+        (1.5 * math.cos(a), 1.5 * math.sin(a), 0.1) for a in np.linspace(0, 2 * math.pi, 60, endpoint=False)
+    ]
+    nav, period, pose, goal = Navigator(NavConfig()), NavConfig().replan_period_s, Pose2(0, 0, 0), (8.0, 0.0)
+    first = nav.step(0.0, pose, (0.0, 0.0), goal, _grid(ring))
+    assert first.mode == Mode.CLUTTER and first.blocked and nav.path is None
+    cleared = _grid([])  # the way opens: the next search finds it, not the next cycle
+    assert nav.step(period / 2, pose, (0.0, 0.0), goal, cleared).blocked
+    assert not nav.step(period, pose, (0.0, 0.0), goal, cleared).blocked and nav.path is not None

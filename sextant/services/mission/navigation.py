@@ -134,43 +134,65 @@ def clutter_ahead(pose: Pose2, obstacles_xy_m: np.ndarray, cfg: NavConfig) -> bo
 # Clutter: grid path + dynamic window
 
 
+GRID_PATH_MARGIN_M = 5.0
+"""The shortest path is first searched in the box round start and goal grown by this much: a fifth
+of the 40 m window's cells or fewer, so a replan costs a few ms instead of ~0.2 s."""
+
+
 def grid_path(
-    grid: OccupancyGrid, start_m: tuple[float, float], goal_m: tuple[float, float], radius_m: float
+    grid: OccupancyGrid,
+    start_m: tuple[float, float],
+    goal_m: tuple[float, float],
+    radius_m: float,
+    margin_m: float = GRID_PATH_MARGIN_M,
 ):
-    """Shortest 8-connected path (N x 2, map frame) through cells clear by ``radius_m``; None if none."""
-    free = grid.clearance_m() > radius_m
+    """Shortest 8-connected path (N x 2, map frame) through cells clear by ``radius_m``; None if none.
+
+    It is searched within ``margin_m`` of the start and goal's box first, and on the whole grid only
+    when that box holds no path (a detour further out)."""
     row, col, inside = grid.cells(np.array([start_m, goal_m]))
     if not inside.all():
         return None
-    n = grid.n
-    s_idx, g_idx = row[0] * n + col[0], row[1] * n + col[1]
+    free = grid.clearance_m() > radius_m
+    n, k = grid.n, math.ceil(margin_m / grid.config.cell_m)
+    box = (max(0, min(row) - k), min(n, max(row) + k + 1), max(0, min(col) - k), min(n, max(col) + k + 1))
+    for r0, r1, c0, c1 in dict.fromkeys([box, (0, n, 0, n)]):  # the whole grid once, if not the box
+        cells = _window_path(free[r0:r1, c0:c1], row - r0, col - c0, grid.config.cell_m)
+        if cells is not None:
+            return grid.centre_of(cells[0] + r0, cells[1] + c0)
+    return None
+
+
+def _window_path(free: np.ndarray, row: np.ndarray, col: np.ndarray, cell_m: float):
+    """(rows, cols) of the shortest path from cell (row[0], col[0]) to (row[1], col[1]) in ``free``."""
+    w = free.shape[1]
+    s_idx, g_idx = row[0] * w + col[0], row[1] * w + col[1]
     free = free.copy()
     free.flat[s_idx] = free.flat[g_idx] = True
-    graph = _grid_graph(free, grid.config.cell_m)
-    dist, pred = dijkstra(graph, indices=g_idx, return_predecessors=True)
+    dist, pred = dijkstra(_grid_graph(free, cell_m), indices=g_idx, return_predecessors=True)
     if not math.isfinite(dist[s_idx]):
         return None
     chain = [s_idx]
     while chain[-1] != g_idx:
         chain.append(int(pred[chain[-1]]))
     idx = np.array(chain)
-    return grid.centre_of(idx // n, idx % n)
+    return idx // w, idx % w
 
 
 def _grid_graph(free: np.ndarray, cell_m: float) -> csr_matrix:
-    n = free.shape[0]
-    ids = np.arange(n * n).reshape(n, n)
+    h, w = free.shape
+    ids = np.arange(h * w).reshape(h, w)
     rows, cols, weights = [], [], []
     for dr, dc in ((0, 1), (1, 0), (1, 1), (1, -1)):
-        a = ids[max(0, -dr) : n - max(0, dr), max(0, -dc) : n - max(0, dc)]
-        b = ids[max(0, dr) : n + min(0, dr) or None, max(0, dc) : n + min(0, dc) or None]
+        a = ids[max(0, -dr) : h - max(0, dr), max(0, -dc) : w - max(0, dc)]
+        b = ids[max(0, dr) : h + min(0, dr) or None, max(0, dc) : w + min(0, dc) or None]
         ok = free.flat[a.ravel()] & free.flat[b.ravel()]
-        w = cell_m * math.hypot(dr, dc)
+        wt = cell_m * math.hypot(dr, dc)
         rows += [a.ravel()[ok], b.ravel()[ok]]
         cols += [b.ravel()[ok], a.ravel()[ok]]
-        weights.append(np.full(2 * ok.sum(), w))
+        weights.append(np.full(2 * ok.sum(), wt))
     return csr_matrix(
-        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(n * n,) * 2
+        (np.concatenate(weights), (np.concatenate(rows), np.concatenate(cols))), shape=(h * w,) * 2
     )
 
 
@@ -239,7 +261,7 @@ class Navigator:
         self._goal: tuple[float, float] | None = None
 
     def reset(self) -> None:
-        self.mode, self._path, self._goal = Mode.OPEN, None, None
+        self.mode, self._path, self._goal, self._planned_s = Mode.OPEN, None, None, -math.inf
 
     @property
     def path(self) -> np.ndarray | None:
@@ -287,7 +309,9 @@ class Navigator:
 
     def _clutter(self, now_s, pose, velocity, goal_m, grid, dt_s, vmax) -> Command:
         cfg = self.config
-        if self._path is None or now_s - self._planned_s >= cfg.replan_period_s:
+        # A failed plan waits for the next period too: searching every 20 Hz cycle for a goal that has
+        # no way to it cost ~4 s of CPU per second.
+        if now_s - self._planned_s >= cfg.replan_period_s:
             self._path = grid_path(grid, (pose.x_m, pose.y_m), goal_m, cfg.robot_radius_m + 0.05)
             self._planned_s = now_s
         if self._path is None:
