@@ -13,6 +13,7 @@ from sextant.services.mission.navigation import (
     Mode,
     NavConfig,
     Navigator,
+    _lookahead,
     grid_path,
     open_space_direction,
 )
@@ -118,3 +119,23 @@ def test_a_goal_with_no_way_to_it_is_searched_again_once_per_replan_period():
     cleared = _grid([])  # the way opens: the next search finds it, not the next cycle
     assert nav.step(period / 2, pose, (0.0, 0.0), goal, cleared).blocked
     assert not nav.step(period, pose, (0.0, 0.0), goal, cleared).blocked and nav.path is not None
+
+
+def test_a_robot_already_too_close_to_material_edges_away_and_goes_on():
+    # Material 0.3 m to the left, seen late: closer than the robot's radius and margin, so every arc
+    # is "too close"; arcs that get no closer let it leave instead of standing there for good.
+    material = [(x, 0.3, 0.0) for x in np.arange(-1.0, 1.2, 0.1)]
+    reached, clearance, modes = _drive(_grid(material), material, seconds=60.0)
+    assert Mode.CLUTTER in modes and reached
+    assert clearance > 0.25
+
+
+def test_the_lookahead_is_measured_along_the_path_round_a_corner():
+    # Up 0.3 m, across 0.8 m, down 1.5 m: round material at (0.45, -0.4). Measured straight from the
+    # robot, the first point 1 m off lies down the far side, behind the material.
+    legs = [np.column_stack([np.zeros(4), np.linspace(0, 0.3, 4)])]
+    legs.append(np.column_stack([np.linspace(0.1, 0.8, 8), np.full(8, 0.3)]))
+    legs.append(np.column_stack([np.full(15, 0.8), np.linspace(0.2, -1.2, 15)]))
+    path = np.vstack(legs)
+    x, y = _lookahead(path, (0.0, 0.0), 1.0)
+    assert (x, y) == pytest.approx((0.7, 0.3))

@@ -149,12 +149,20 @@ def grid_path(
     """Shortest 8-connected path (N x 2, map frame) through cells clear by ``radius_m``; None if none.
 
     It is searched within ``margin_m`` of the start and goal's box first, and on the whole grid only
-    when that box holds no path (a detour further out)."""
+    when that box holds no path (a detour further out). A start closer than ``radius_m`` to material
+    may leave through the cells round it that are no closer."""
     row, col, inside = grid.cells(np.array([start_m, goal_m]))
     if not inside.all():
         return None
-    free = grid.clearance_m() > radius_m
+    clearance = grid.clearance_m()
+    free = clearance > radius_m
     n, k = grid.n, math.ceil(margin_m / grid.config.cell_m)
+    here = clearance[row[0], col[0]]
+    if here <= radius_m:  # in a tight spot already: cells round it that are no closer lead out of it
+        r = math.ceil(radius_m / grid.config.cell_m)
+        r0, c0 = max(0, row[0] - r), max(0, col[0] - r)
+        near = clearance[r0 : row[0] + r + 1, c0 : col[0] + r + 1] >= here
+        free[r0 : row[0] + r + 1, c0 : col[0] + r + 1] |= near
     box = (max(0, min(row) - k), min(n, max(row) + k + 1), max(0, min(col) - k), min(n, max(col) + k + 1))
     for r0, r1, c0, c1 in dict.fromkeys([box, (0, n, 0, n)]):  # the whole grid once, if not the box
         cells = _window_path(free[r0:r1, c0:c1], row - r0, col - c0, grid.config.cell_m)
@@ -205,7 +213,7 @@ def dwa(
     dt_s: float,
 ) -> tuple[float, float] | None:
     """The dynamic window approach: the reachable (v, w) whose arc heads for ``target_m``, keeps clear
-    and moves fast; None when every arc collides."""
+    and moves fast; None when every arc collides (or, closer than clear already, every arc closes in)."""
     v0, w0 = velocity
     vs = np.linspace(
         max(0.0, v0 - cfg.linear_accel_mps2 * 4 * dt_s),
@@ -233,7 +241,11 @@ def dwa(
         pose.y_m - (v / safe_w)[:, None] * (np.cos(yaw) - math.cos(pose.yaw_rad)),
     )
     clear = grid.clearance_at(np.column_stack([x.ravel(), y.ravel()])).reshape(x.shape).min(axis=1)
-    ok = clear > cfg.robot_radius_m + 0.05
+    need = cfg.robot_radius_m + 0.05
+    here = float(grid.clearance_at(np.array([[pose.x_m, pose.y_m]]))[0])
+    # Already closer than that (material seen late, or the grid moved): an arc that gets no closer may
+    # still be driven, so the robot backs out of the tight spot instead of standing there for good.
+    ok = clear > need if here > need else clear >= here
     if not ok.any():
         return None
     end_heading = np.arctan2(target_m[1] - y[:, -1], target_m[0] - x[:, -1])
@@ -325,8 +337,10 @@ class Navigator:
 
 
 def _lookahead(path: np.ndarray, at_m: tuple[float, float], distance_m: float) -> tuple[float, float]:
-    d = np.hypot(path[:, 0] - at_m[0], path[:, 1] - at_m[1])
-    nearest = int(np.argmin(d))
-    ahead = np.nonzero(d[nearest:] >= distance_m)[0]
+    """The path's point ``distance_m`` along it from its point nearest ``at_m``: measured along the
+    path, so that round a corner the target stays on this side of what the path goes round."""
+    nearest = int(np.argmin(np.hypot(path[:, 0] - at_m[0], path[:, 1] - at_m[1])))
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path[nearest:], axis=0).T))])
+    ahead = np.nonzero(along >= distance_m)[0]
     i = nearest + int(ahead[0]) if len(ahead) else len(path) - 1
     return float(path[i, 0]), float(path[i, 1])
