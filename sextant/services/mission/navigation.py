@@ -204,6 +204,15 @@ def _grid_graph(free: np.ndarray, cell_m: float) -> csr_matrix:
     )
 
 
+def keeps_clear(clearance_m, grid: OccupancyGrid, at_m: tuple[float, float], need_m: float):
+    """Whether a way from ``at_m`` whose closest approach to material is ``clearance_m`` may be
+    driven: clear by more than ``need_m``, or, where ``at_m`` is closer than that already (material
+    seen late, or the grid moved), no closer than it is, so the robot can leave the tight spot instead
+    of standing there for good."""
+    here = float(grid.clearance_at(np.array([at_m]))[0])
+    return np.asarray(clearance_m) > need_m if here > need_m else np.asarray(clearance_m) >= here
+
+
 def dwa(
     pose: Pose2,
     velocity: tuple[float, float],
@@ -241,11 +250,7 @@ def dwa(
         pose.y_m - (v / safe_w)[:, None] * (np.cos(yaw) - math.cos(pose.yaw_rad)),
     )
     clear = grid.clearance_at(np.column_stack([x.ravel(), y.ravel()])).reshape(x.shape).min(axis=1)
-    need = cfg.robot_radius_m + 0.05
-    here = float(grid.clearance_at(np.array([[pose.x_m, pose.y_m]]))[0])
-    # Already closer than that (material seen late, or the grid moved): an arc that gets no closer may
-    # still be driven, so the robot backs out of the tight spot instead of standing there for good.
-    ok = clear > need if here > need else clear >= here
+    ok = keeps_clear(clear, grid, (pose.x_m, pose.y_m), cfg.robot_radius_m + 0.05)
     if not ok.any():
         return None
     end_heading = np.arctan2(target_m[1] - y[:, -1], target_m[0] - x[:, -1])
@@ -328,7 +333,8 @@ class Navigator:
             self._planned_s = now_s
         if self._path is None:
             return Command(0.0, 0.0, Mode.CLUTTER, blocked=True)
-        target = _lookahead(self._path, (pose.x_m, pose.y_m), cfg.lookahead_m)
+        need = cfg.robot_radius_m + 0.05
+        target = _lookahead(self._path, (pose.x_m, pose.y_m), cfg.lookahead_m, grid, need)
         capped = NavConfig(**{**cfg.__dict__, "max_linear_mps": vmax})
         vw = dwa(pose, velocity, target, grid, capped, dt_s)
         if vw is None:
@@ -336,11 +342,28 @@ class Navigator:
         return Command(vw[0], vw[1], Mode.CLUTTER)
 
 
-def _lookahead(path: np.ndarray, at_m: tuple[float, float], distance_m: float) -> tuple[float, float]:
-    """The path's point ``distance_m`` along it from its point nearest ``at_m``: measured along the
-    path, so that round a corner the target stays on this side of what the path goes round."""
+def _lookahead(
+    path: np.ndarray,
+    at_m: tuple[float, float],
+    distance_m: float,
+    grid: OccupancyGrid | None = None,
+    clear_m: float = 0.0,
+) -> tuple[float, float]:
+    """The point DWA heads for: the furthest of the path's points up to ``distance_m`` along it from
+    its point nearest ``at_m`` (measured along the path, not straight) to which the straight line from
+    ``at_m`` keeps ``clear_m`` from material on ``grid`` (or no closer than ``at_m`` is); the next
+    point if none. Heading for a point round a corner would cut the corner into what it goes round."""
     nearest = int(np.argmin(np.hypot(path[:, 0] - at_m[0], path[:, 1] - at_m[1])))
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path[nearest:], axis=0).T))])
     ahead = np.nonzero(along >= distance_m)[0]
-    i = nearest + int(ahead[0]) if len(ahead) else len(path) - 1
+    last = nearest + int(ahead[0]) if len(ahead) else len(path) - 1
+    if grid is None:
+        return float(path[last, 0]), float(path[last, 1])
+    here = np.asarray(at_m, float)
+    for i in range(last, nearest, -1):
+        steps = max(2, math.ceil(math.dist(at_m, path[i]) / (grid.config.cell_m / 2)))
+        line = here + np.linspace(0.0, 1.0, steps)[:, None] * (path[i] - here)
+        if keeps_clear(grid.clearance_at(line).min(), grid, at_m, clear_m):
+            return float(path[i, 0]), float(path[i, 1])
+    i = min(nearest + 1, len(path) - 1)
     return float(path[i, 0]), float(path[i, 1])
