@@ -139,3 +139,15 @@ def test_the_lookahead_is_measured_along_the_path_round_a_corner():
     path = np.vstack(legs)
     x, y = _lookahead(path, (0.0, 0.0), 1.0)
     assert (x, y) == pytest.approx((0.7, 0.3))
+
+
+def test_the_lookahead_does_not_cut_a_corner_into_material():
+    path = np.vstack(
+        [np.column_stack([np.zeros(6), np.linspace(0, 0.5, 6)])]
+        + [[[x, 0.5]] for x in (0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)]
+    )
+    grid = _grid([(0.6, 0.1, 0.1)])  # material inside the corner the path turns round
+    assert _lookahead(path, (0.0, 0.0), 0.95) == pytest.approx((0.5, 0.5))  # straight at it: cuts in
+    x, y = _lookahead(path, (0.0, 0.0), 0.95, grid, 0.38)
+    line = np.linspace(0, 1, 50)[:, None] * [x, y]
+    assert grid.clearance_at(line).min() > 0.38 and y == pytest.approx(0.5) and x < 0.5
