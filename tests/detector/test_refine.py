@@ -106,3 +106,21 @@ def test_the_height_profile_keeps_a_high_phones_own_basin(path: np.ndarray, seed
     lo, hi = est.height_range_m
     assert lo <= 1.0 and hi >= phone[2]
     assert 2.0 * np.sqrt(est.covariance_m2[2, 2]) >= abs(phone[2] - est.position_m[2])
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_a_lifted_height_backed_by_a_dozen_chunks_from_a_gallery_is_adopted(seed: int) -> None:
+    """A phone 7.5 m up: a robot crosses the room at 0.5 m and passes it once on a gallery 5.5 m up
+    (14 chunks, three scans each). The profile lifts the phone off the floor and the gallery's
+    chunks back it, so the height follows the data instead of staying on the floor."""
+    phone = np.array([13.0, 6.5, 7.5])
+    s = np.arange(0.0, 7.0, 0.5)
+    gallery = np.column_stack([phone[0] - 3.5 + s, np.full_like(s, phone[1] + 0.3), np.full_like(s, 5.5)])
+    path = np.concatenate([l_shape(20.0, 0.25), np.repeat(gallery, 3, axis=0)])
+    samples, a = scan_run(path, tuple(phone), seed=seed)
+    lat = _fed(samples, a, LaterationConfig())
+    lat.refine()
+    est = lat.estimate()
+    assert est is not None and est.height_range_m is not None
+    assert est.height_range_m[0] > 2.0  # lifted off the floor, and kept so
+    assert abs(est.position_m[2] - phone[2]) < 2.5

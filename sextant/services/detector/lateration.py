@@ -51,10 +51,13 @@ PROFILE_ITERATIONS = 6  # Gauss-Newton steps per start of a fixed-height fit
 HEIGHT_DELTA_COST = 2.0  # heights within this much Huber cost (2 sigma, one parameter) fit as well
 HEIGHT_DECIDED_M = 4.0  # a range no wider than this: the data place the height
 HEIGHT_OFF_STOREY_M = 1.5  # a range starting this far above the storey's receivers moves the phone off it
-HEIGHT_OTHER_CHUNKS = 20
+HEIGHT_OTHER_CHUNKS = 10
 """Chunks measured at other heights (another storey) needed before a range lifted off the storey is
 adopted: a few far scans from a mezzanine, ruled by reflections, otherwise decide a confident wrong
-height (tuning seed 6: 9 scans from 24-30 m put a phone 7.5 m up at 2.4-3.9 m, sigma 0.8 m)."""
+height (tuning seed 6, session 7: 9 scans from 24-30 m put a phone 7.5 m up at 2.4-3.9 m, sigma
+0.8 m). 20 left the right lifted range of the phone 7.5 m up open on tuning urban seeds 7 (19 deck
+chunks) and 10, both scored with 10; receivers at one height (every small scenario) have none, so
+for them any value is the same."""
 
 
 @dataclass(frozen=True)
