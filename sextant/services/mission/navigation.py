@@ -62,6 +62,11 @@ class NavConfig:
     approach_gain_per_s: float = 1.5
     """a speed proportional to the distance left on the last stretch."""
 
+    @property
+    def keep_clear_m(self) -> float:
+        """How far the grid path and DWA's arcs keep the robot's centre from material."""
+        return self.robot_radius_m + 0.05
+
     def validate(self) -> None:
         for name in (
             "max_linear_mps",
@@ -250,7 +255,7 @@ def dwa(
         pose.y_m - (v / safe_w)[:, None] * (np.cos(yaw) - math.cos(pose.yaw_rad)),
     )
     clear = grid.clearance_at(np.column_stack([x.ravel(), y.ravel()])).reshape(x.shape).min(axis=1)
-    ok = keeps_clear(clear, grid, (pose.x_m, pose.y_m), cfg.robot_radius_m + 0.05)
+    ok = keeps_clear(clear, grid, (pose.x_m, pose.y_m), cfg.keep_clear_m)
     if not ok.any():
         return None
     end_heading = np.arctan2(target_m[1] - y[:, -1], target_m[0] - x[:, -1])
@@ -329,12 +334,11 @@ class Navigator:
         # A failed plan waits for the next period too: searching every 20 Hz cycle for a goal that has
         # no way to it cost ~4 s of CPU per second.
         if now_s - self._planned_s >= cfg.replan_period_s:
-            self._path = grid_path(grid, (pose.x_m, pose.y_m), goal_m, cfg.robot_radius_m + 0.05)
+            self._path = grid_path(grid, (pose.x_m, pose.y_m), goal_m, cfg.keep_clear_m)
             self._planned_s = now_s
         if self._path is None:
             return Command(0.0, 0.0, Mode.CLUTTER, blocked=True)
-        need = cfg.robot_radius_m + 0.05
-        target = _lookahead(self._path, (pose.x_m, pose.y_m), cfg.lookahead_m, grid, need)
+        target = _lookahead(self._path, (pose.x_m, pose.y_m), cfg.lookahead_m, grid, cfg.keep_clear_m)
         capped = NavConfig(**{**cfg.__dict__, "max_linear_mps": vmax})
         vw = dwa(pose, velocity, target, grid, capped, dt_s)
         if vw is None:
